@@ -1,0 +1,126 @@
+"""The `harness` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from harness.errors import HarnessError
+
+
+def _cmd_run(args) -> int:
+    from harness.runner import RunOptions, run
+    from harness.show import cell_table, format_table
+
+    opts = RunOptions(suite=args.suite, profile=args.profile, executor=args.executor, workers=args.workers,
+                      out=Path(args.out) if args.out else None, results_dir=Path(args.results_dir),
+                      argv=tuple(sys.argv), quiet=args.quiet)
+    summary = run(opts)
+    print(f"run folder: {summary.run_dir}")
+    print(f"units: {summary.total} ({summary.skipped} found already logged, {summary.ran} run now) "
+          f"in {summary.wall_s:.1f} s")
+    print(format_table(cell_table([summary.run_dir])))
+    if summary.errors:
+        print(f"{len(summary.errors)} unit(s) raised and stay pending (see {summary.run_dir}/errors.jsonl); "
+              "run the same command again to retry them", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_list(args) -> int:
+    from harness.catalog import METHODS, SUITES, TASKS
+
+    if args.what == "methods":
+        for name in METHODS.names():
+            cls = METHODS.get(name)
+            extra = f"  (stand-in for {cls.stand_in_for})" if cls.stand_in_for else ""
+            print(f"{name:24s} capabilities: {', '.join(sorted(cls.capabilities))}{extra}")
+    elif args.what == "tasks":
+        print(f"{'task':28s} {'simulator':10s} {'robot':8s} {'horizon':>7s}  {'regimes':18s} instruction")
+        for name in TASKS.names():
+            d = TASKS.get(name).describe()
+            print(f"{name:28s} {d['simulator']:10s} {d['robot']:8s} {d['horizon']:>7d}  "
+                  f"{','.join(d['regimes']):18s} {d['instruction']}")
+    else:
+        from harness.suite import load_suite
+
+        for name in SUITES.names():
+            spec = load_suite(Path(SUITES.get(name)))
+            print(f"{name:16s} v{spec.version}  profiles: {', '.join(spec.profiles) or '-'}  {spec.description}")
+    return 0
+
+
+def _cmd_show(args) -> int:
+    from harness.show import cell_table, format_table
+
+    dirs = [_run_dir(r, args.results_dir) for r in args.runs]
+    print(format_table(cell_table(dirs)))
+    return 0
+
+
+def _run_dir(name: str, results_dir: str) -> Path:
+    p = Path(name)
+    if p.is_dir():
+        return p
+    q = Path(results_dir) / name
+    if q.is_dir():
+        return q
+    import difflib
+
+    root = Path(results_dir)
+    known = sorted(x.name for x in root.iterdir() if x.is_dir()) if root.is_dir() else []
+    near = difflib.get_close_matches(name, known, n=3)
+    raise HarnessError(f"no run folder {name!r} (looked in . and {results_dir})"
+                       + (f"; did you mean {', '.join(near)}?" if near else ""))
+
+
+def _cmd_doctor(args) -> int:
+    from harness.doctor import doctor
+
+    return doctor()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="harness", description="PointAction evaluation harness")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="run a suite (resumes a run folder that already has episodes)")
+    r.add_argument("--suite", required=True, help="a registered suite name or a suite YAML path")
+    r.add_argument("--profile", help="ci | small | paper (default: the suite's default_profile)")
+    r.add_argument("--executor", default="local", help="local (in process) | process (worker pool)")
+    r.add_argument("--workers", type=int, default=2, help="worker processes for --executor process")
+    r.add_argument("--out", help="run folder (default: <results-dir>/<suite>-<profile>-<hash>)")
+    r.add_argument("--results-dir", default="results/runs")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(fn=_cmd_run)
+
+    ls = sub.add_parser("list", help="list registered methods, tasks or suites")
+    ls.add_argument("what", choices=["methods", "tasks", "suites"])
+    ls.set_defaults(fn=_cmd_list)
+
+    s = sub.add_parser("show", help="per-cell success table with Wilson 95%% intervals")
+    s.add_argument("runs", nargs="+", help="run folders or run ids under --results-dir")
+    s.add_argument("--results-dir", default="results/runs")
+    s.set_defaults(fn=_cmd_show)
+
+    d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
+    d.set_defaults(fn=_cmd_doctor)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except HarnessError as e:
+        print(f"harness: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("harness: interrupted; finished units are logged, run the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

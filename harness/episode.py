@@ -1,0 +1,90 @@
+"""Running one evaluation unit: reset the task with the unit's seed, make a fresh policy, execute its
+chunks until success or the horizon. Simulators and methods are cached per worker process and keyed
+by what determines them; per-episode state lives only in the Policy object made for the episode."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from harness.catalog import METHODS, TASKS
+from harness.units import EvalUnit
+from tasks.base import Task, TaskOptions
+
+
+@dataclass
+class WorkerState:
+    tasks: dict[tuple, Task] = field(default_factory=dict)
+    methods: dict[str, object] = field(default_factory=dict)
+
+    def task(self, unit: EvalUnit, render: bool) -> Task:
+        key = (unit.task, unit.regime, render, tuple(unit.image_size))
+        if key not in self.tasks:
+            cls = TASKS.get(unit.task)
+            self.tasks[key] = cls(TaskOptions(render=render, image_size=tuple(unit.image_size),
+                                              regime=unit.regime))
+        return self.tasks[key]
+
+    def method(self, unit: EvalUnit):
+        if unit.config_hash not in self.methods:
+            cls = METHODS.get(unit.method)
+            self.methods[unit.config_hash] = cls(cls.Config(**unit.config))
+        return self.methods[unit.config_hash]
+
+    def close(self) -> None:
+        for t in self.tasks.values():
+            t.close()
+        self.tasks.clear()
+
+
+def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
+    t0 = time.perf_counter()
+    method = state.method(unit)
+    task = state.task(unit, render=type(method).needs_images)
+    spec = task.spec
+    timings = {"reset_s": 0.0, "policy_s": 0.0, "sim_s": 0.0}
+
+    t = time.perf_counter()
+    obs = task.reset(unit.seed)
+    timings["reset_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    policy = method.policy(spec, unit.seed)
+    policy.reset(obs)
+    timings["policy_s"] += time.perf_counter() - t
+
+    steps, success, chunks = 0, False, 0
+    while steps < spec.horizon and not success:
+        t = time.perf_counter()
+        chunk = policy.act(obs)
+        timings["policy_s"] += time.perf_counter() - t
+        chunks += 1
+        if chunk.control != spec.control:
+            raise ValueError(f"{unit.method} returned actions in {chunk.control!r}; "
+                             f"{unit.task} executes {spec.control!r}")
+        t = time.perf_counter()
+        for action in chunk.actions:
+            result = task.step(action)
+            obs, steps = result.obs, steps + 1
+            if result.success:  # success at any step ends the episode (robomimic's protocol)
+                success = True
+                break
+            if steps >= spec.horizon:
+                break
+        timings["sim_s"] += time.perf_counter() - t
+
+    info = policy.episode_info() if hasattr(policy, "episode_info") else {}
+    return {
+        "unit_id": unit.unit_id, "suite": unit.suite, "suite_version": unit.suite_version,
+        "profile": unit.profile, "method": unit.method, "label": unit.label,
+        "config_hash": unit.config_hash, "task": unit.task, "robot": unit.robot,
+        "simulator": unit.simulator, "regime": unit.regime, "seed": unit.seed,
+        "episode": unit.episode, "success": success, "steps": steps, "chunks": chunks,
+        "horizon": spec.horizon, "failure": None if success else "timeout",
+        "policy_info": info,
+        "wall_s": round(time.perf_counter() - t0, 4),
+        "timings": {k: round(v, 4) for k, v in timings.items()},
+    }
+
+
+# Fields that differ between two runs of the same unit (everything else must be identical).
+TIMING_FIELDS = frozenset({"wall_s", "timings", "finished_at", "worker"})

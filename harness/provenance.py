@@ -1,0 +1,58 @@
+"""Provenance for run manifests: code version, packages, platform, command line."""
+
+from __future__ import annotations
+
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+PACKAGES = ("pointaction-bench", "torch", "numpy", "mujoco", "robosuite", "mani-skill", "sapien",
+            "gymnasium", "pandas", "pyarrow", "diffusers", "peft", "ray", "rerun-sdk")
+REPO = Path(__file__).resolve().parent.parent
+
+
+def git_state() -> dict:
+    def git(*args: str) -> str | None:
+        try:
+            return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True,
+                                  timeout=10, check=True).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return None
+
+    sha = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"sha": sha, "dirty": bool(status) if status is not None else None}
+
+
+def package_versions() -> dict:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def collect() -> dict:
+    return {
+        "git": git_state(),
+        "packages": package_versions(),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "host": socket.gethostname(),
+        "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "CUDA_VISIBLE_DEVICES")
+                if k in os.environ},
+    }
+
+
+def invocation(argv: list[str] | None = None) -> dict:
+    return {"argv": list(sys.argv if argv is None else argv), "cwd": os.getcwd(), "time": time.time(),
+            "pid": os.getpid(), "git": git_state()}

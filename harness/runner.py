@@ -1,0 +1,171 @@
+"""The runner: suite -> checked plan -> units -> executor -> results store.
+
+Everything that can be wrong with a command (names, profiles, capabilities, regimes, configs) is
+checked in `plan()` before any simulator starts. `run()` then skips units already logged in the run
+folder, so the same command again resumes and does no duplicate work.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from harness import provenance
+from harness.catalog import METHODS, SUITES, TASKS
+from harness.errors import ConfigError, HarnessError, IncompatibleError, SimulatorUnavailable
+from harness.executors import make_executor
+from harness.progress import Progress
+from harness.store import RunStore
+from harness.suite import ResolvedSuite, load_suite, resolve
+from harness.units import EvalUnit, expand, short_hash
+
+DEFAULT_RESULTS = Path("results/runs")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    suite: str  # a registered suite name or a path to a suite YAML
+    profile: str | None = None
+    executor: str = "local"
+    workers: int = 1
+    out: Path | None = None  # the run folder; default results/runs/<run_id>
+    results_dir: Path = DEFAULT_RESULTS
+    argv: tuple[str, ...] = ()
+    quiet: bool = False
+
+
+@dataclass
+class Plan:
+    resolved: ResolvedSuite
+    units: list[EvalUnit]
+    run_id: str
+    run_dir: Path
+
+
+@dataclass
+class RunSummary:
+    run_dir: Path
+    total: int
+    skipped: int
+    ran: int
+    errors: list[tuple[str, str]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def suite_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"suite file {p} does not exist")
+        return p
+    return Path(SUITES.get(name))
+
+
+def plan(opts: RunOptions) -> Plan:
+    spec = load_suite(suite_path(opts.suite))
+    resolved = resolve(spec, opts.profile)
+    methods = {m.method: METHODS.get(m.method) for m in resolved.methods}
+    tasks = {}
+    for name in resolved.tasks:
+        cls = TASKS.get(name)
+        if cls.name != name:
+            raise ConfigError(f"task {name!r} is registered with a class named {cls.name!r}; they must match")
+        tasks[name] = cls
+    problems = []
+    for entry in resolved.methods:
+        mcls = methods[entry.method]
+        if spec.capability not in mcls.capabilities:
+            problems.append(f"method {entry.method!r} has capabilities {sorted(mcls.capabilities)}; "
+                            f"suite {spec.name!r} needs {spec.capability!r}")
+            continue
+        if mcls.needs_training:
+            problems.append(f"method {entry.method!r} needs training, which suite {spec.name!r} "
+                            "does not provide (no demos in its profile)")
+        for tname, tcls in tasks.items():
+            reason = mcls.unsupported_reason(tcls)
+            if reason:
+                problems.append(f"method {entry.method!r} cannot run {tname!r}: {reason}")
+    for tname, tcls in tasks.items():
+        for regime in resolved.regimes:
+            if regime not in tcls.regimes:
+                problems.append(f"task {tname!r} does not support regime {regime!r} "
+                                f"(it supports {list(tcls.regimes)})")
+    if problems:
+        raise IncompatibleError(f"suite {spec.name!r} (profile {resolved.profile!r}) cannot run:\n  - "
+                                + "\n  - ".join(problems))
+    units = expand(resolved, methods, tasks)
+    run_id = f"{spec.name}-{resolved.profile}-{short_hash([spec.sha256, resolved.profile], 8)}"
+    run_dir = Path(opts.out) if opts.out else Path(opts.results_dir) / run_id
+    return Plan(resolved, units, run_id, run_dir)
+
+
+def manifest_for(p: Plan, opts: RunOptions) -> dict:
+    spec = p.resolved.spec
+    return {
+        "schema": 1, "run_id": p.run_id, "created": time.time(),
+        "suite": spec.name, "suite_version": spec.version, "suite_sha256": spec.sha256,
+        "suite_file": str(spec.path), "suite_text": spec.path.read_text(),
+        "profile": p.resolved.profile, "capability": spec.capability,
+        "seeds": {"train_start": spec.seeds.train_start, "test_start": spec.seeds.test_start,
+                  "test": p.resolved.test_seeds()},
+        "tasks": list(p.resolved.tasks), "regimes": list(p.resolved.regimes),
+        "methods": [{"method": m.method, "label": m.label, "config": m.config} for m in p.resolved.methods],
+        "units": len(p.units), "unit_ids_hash": short_hash(sorted(u.unit_id for u in p.units)),
+        "executor": opts.executor, "workers": opts.workers,
+        "provenance": provenance.collect(),
+        "command": list(opts.argv or sys.argv),
+    }
+
+
+def run(opts: RunOptions) -> RunSummary:
+    t0 = time.monotonic()
+    p = plan(opts)
+    store = RunStore.open(p.run_dir, manifest_for(p, opts),
+                          {**provenance.invocation(list(opts.argv) or None), "executor": opts.executor,
+                           "workers": opts.workers})
+    try:
+        done = store.done_ids()
+        todo = [u for u in p.units if u.unit_id not in done]
+        # Group by simulator and task so each worker reuses the environment it built.
+        todo.sort(key=lambda u: (u.task, u.regime, u.method, u.label, u.seed))
+        summary = RunSummary(p.run_dir, total=len(p.units), skipped=len(p.units) - len(todo), ran=0)
+        log = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, file=sys.stderr))
+        log(f"run {p.run_dir}: {len(p.units)} units, {summary.skipped} already logged, {len(todo)} to run")
+        if todo:
+            progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
+                                stream=sys.stderr if not opts.quiet else _Null())
+            executor = make_executor(opts.executor, opts.workers)
+            for outcome in executor.map(todo):
+                if outcome.kind == "ok":
+                    store.append({**outcome.record, "finished_at": round(time.time(), 3)})
+                    summary.ran += 1
+                    progress.update(outcome.record["success"])
+                    continue
+                store.log_error({"unit_id": outcome.unit.unit_id, "kind": outcome.kind,
+                                 "error": outcome.error})
+                if outcome.kind == "fatal":
+                    raise SimulatorUnavailable(outcome.error)
+                summary.errors.append((outcome.unit.unit_id, outcome.error or ""))
+                progress.update(None)
+                log(f"unit {outcome.unit.unit_id} ({outcome.unit.method} on {outcome.unit.task}, seed "
+                    f"{outcome.unit.seed}) raised; it stays pending:\n{outcome.error}")
+        summary.wall_s = time.monotonic() - t0
+        return summary
+    finally:
+        store.close()
+
+
+class _Null:
+    def write(self, *_):
+        pass
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return False
+
+
+__all__ = ["RunOptions", "Plan", "RunSummary", "plan", "run", "HarnessError"]

@@ -1,0 +1,223 @@
+"""Suite files: versioned YAML that names methods (with config overlays), tasks, regimes, episodes,
+seeds and profiles. Loading validates every field and names the file and field on any error."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from harness.api import CAPABILITIES
+from harness.errors import ConfigError
+
+PROFILES = ("ci", "small", "paper")
+TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
+            "seeds", "profiles", "default_profile", "image_size"}
+PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"}
+METHOD_KEYS = {"method", "label", "config"}
+SEED_KEYS = {"train_start", "test_start"}
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    method: str
+    label: str
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Seeds:
+    train_start: int = 0
+    test_start: int = 100_000
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    name: str
+    version: int
+    path: Path
+    sha256: str  # of the file's bytes: a run folder belongs to one exact suite file
+    capability: str
+    description: str
+    tasks: tuple[str, ...]
+    regimes: tuple[str, ...]
+    methods: tuple[MethodEntry, ...]
+    episodes: int
+    seeds: Seeds
+    image_size: tuple[int, int]
+    profiles: dict[str, dict[str, Any]]
+    default_profile: str
+
+
+@dataclass(frozen=True)
+class ResolvedSuite:
+    """A suite at one profile: what the runner expands into units."""
+
+    spec: SuiteSpec
+    profile: str
+    tasks: tuple[str, ...]
+    regimes: tuple[str, ...]
+    methods: tuple[MethodEntry, ...]
+    episodes: int
+    demos: int | None
+    model: str | None
+    image_size: tuple[int, int]
+
+    def test_seeds(self) -> list[int]:
+        return [self.spec.seeds.test_start + i for i in range(self.episodes)]
+
+    def train_seeds(self) -> list[int]:
+        return [self.spec.seeds.train_start + i for i in range(self.demos or 0)]
+
+
+class _Checker:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, where: str, expected: str, got: Any) -> ConfigError:
+        return ConfigError(f"{self.path}: field '{where}': expected {expected}, got {got!r}")
+
+    def keys(self, where: str, obj: dict, allowed: set[str]) -> None:
+        extra = sorted(set(obj) - allowed)
+        if extra:
+            import difflib
+
+            hints = [difflib.get_close_matches(k, sorted(allowed), n=1) for k in extra]
+            said = ", ".join(f"{k!r}" + (f" (did you mean {h[0]!r}?)" if h else "") for k, h in zip(extra, hints))
+            raise ConfigError(f"{self.path}: unknown field(s) in {where or 'the top level'}: {said}; "
+                              f"allowed: {', '.join(sorted(allowed))}")
+
+    def mapping(self, where: str, obj: Any) -> dict:
+        if not isinstance(obj, dict):
+            raise self.fail(where, "a mapping", obj)
+        return obj
+
+    def pos_int(self, where: str, obj: Any) -> int:
+        if isinstance(obj, bool) or not isinstance(obj, int) or obj <= 0:
+            raise self.fail(where, "a positive integer", obj)
+        return obj
+
+    def nonneg_int(self, where: str, obj: Any) -> int:
+        if isinstance(obj, bool) or not isinstance(obj, int) or obj < 0:
+            raise self.fail(where, "a non-negative integer", obj)
+        return obj
+
+    def str_list(self, where: str, obj: Any) -> tuple[str, ...]:
+        if not isinstance(obj, list) or not obj or not all(isinstance(x, str) and x for x in obj):
+            raise self.fail(where, "a non-empty list of names", obj)
+        if len(set(obj)) != len(obj):
+            raise self.fail(where, "names without repeats", obj)
+        return tuple(obj)
+
+    def image_size(self, where: str, obj: Any) -> tuple[int, int]:
+        if (not isinstance(obj, list) or len(obj) != 2
+                or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in obj)):
+            raise self.fail(where, "[height, width] in pixels", obj)
+        return (obj[0], obj[1])
+
+
+def load_suite(path: Path) -> SuiteSpec:
+    path = Path(path)
+    raw_bytes = path.read_bytes()
+    try:
+        raw = yaml.safe_load(raw_bytes)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    c = _Checker(path)
+    raw = c.mapping("", raw)
+    c.keys("", raw, TOP_KEYS)
+    for key in ("name", "version", "tasks", "methods"):
+        if key not in raw:
+            raise ConfigError(f"{path}: missing required field '{key}'")
+    name = raw["name"]
+    if not isinstance(name, str) or not name:
+        raise c.fail("name", "a non-empty string", name)
+    version = c.pos_int("version", raw["version"])
+    capability = raw.get("capability", "policy")
+    if capability not in CAPABILITIES:
+        raise c.fail("capability", f"one of {sorted(CAPABILITIES)}", capability)
+
+    methods_raw = raw["methods"]
+    if not isinstance(methods_raw, list) or not methods_raw:
+        raise c.fail("methods", "a non-empty list of {method, label, config} entries", methods_raw)
+    methods = []
+    for i, m in enumerate(methods_raw):
+        where = f"methods[{i}]"
+        if isinstance(m, str):
+            m = {"method": m}
+        m = c.mapping(where, m)
+        c.keys(where, m, METHOD_KEYS)
+        if not isinstance(m.get("method"), str) or not m["method"]:
+            raise c.fail(f"{where}.method", "the name of a registered method", m.get("method"))
+        label = m.get("label", m["method"])
+        if not isinstance(label, str) or not label:
+            raise c.fail(f"{where}.label", "a non-empty string", label)
+        cfg = m.get("config") or {}
+        c.mapping(f"{where}.config", cfg)
+        methods.append(MethodEntry(m["method"], label, dict(cfg)))
+    labels = [m.label for m in methods]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise c.fail("methods", "a distinct label per entry", dup)
+
+    seeds_raw = c.mapping("seeds", raw.get("seeds", {}))
+    c.keys("seeds", seeds_raw, SEED_KEYS)
+    seeds = Seeds(**{k: c.nonneg_int(f"seeds.{k}", v) for k, v in seeds_raw.items()})
+
+    profiles = {}
+    for pname, prof in c.mapping("profiles", raw.get("profiles", {})).items():
+        if pname not in PROFILES:
+            raise c.fail(f"profiles.{pname}", f"a profile name among {list(PROFILES)}", pname)
+        prof = c.mapping(f"profiles.{pname}", prof or {})
+        c.keys(f"profiles.{pname}", prof, PROFILE_KEYS)
+        profiles[pname] = prof
+    default_profile = raw.get("default_profile", "small" if "small" in profiles else next(iter(profiles), "small"))
+    if profiles and default_profile not in profiles:
+        raise c.fail("default_profile", f"one of the suite's profiles {sorted(profiles)}", default_profile)
+
+    spec = SuiteSpec(
+        name=name, version=version, path=path.resolve(), sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        capability=capability, description=str(raw.get("description", "")).strip(),
+        tasks=c.str_list("tasks", raw["tasks"]),
+        regimes=c.str_list("regimes", raw.get("regimes", ["id"])),
+        methods=tuple(methods), episodes=c.pos_int("episodes", raw.get("episodes", 10)), seeds=seeds,
+        image_size=c.image_size("image_size", raw.get("image_size", [128, 128])),
+        profiles=profiles, default_profile=default_profile)
+    for pname in profiles:  # fail on a bad profile now, not when someone first runs it
+        resolve(spec, pname)
+    return spec
+
+
+def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
+    profile = profile or spec.default_profile
+    if spec.profiles and profile not in spec.profiles:
+        import difflib
+
+        near = difflib.get_close_matches(profile, sorted(spec.profiles), n=1)
+        raise ConfigError(f"suite {spec.name!r} has no profile {profile!r}"
+                          + (f"; did you mean {near[0]!r}?" if near else "")
+                          + f" (profiles: {', '.join(sorted(spec.profiles))})")
+    prof = spec.profiles.get(profile, {})
+    c = _Checker(spec.path)
+    where = f"profiles.{profile}"
+    demos = prof.get("demos")
+    resolved = ResolvedSuite(
+        spec=spec, profile=profile,
+        tasks=c.str_list(f"{where}.tasks", prof["tasks"]) if "tasks" in prof else spec.tasks,
+        regimes=c.str_list(f"{where}.regimes", prof["regimes"]) if "regimes" in prof else spec.regimes,
+        methods=spec.methods,
+        episodes=c.pos_int(f"{where}.episodes", prof["episodes"]) if "episodes" in prof else spec.episodes,
+        demos=c.pos_int(f"{where}.demos", demos) if demos is not None else None,
+        model=prof.get("model"),
+        image_size=c.image_size(f"{where}.image_size", prof["image_size"]) if "image_size" in prof
+        else spec.image_size)
+    s = spec.seeds
+    train = range(s.train_start, s.train_start + (resolved.demos or 0))
+    test = range(s.test_start, s.test_start + resolved.episodes)
+    if train and test and train.start < test.stop and test.start < train.stop:
+        raise ConfigError(f"{spec.path}: profile {profile!r}: train seeds {train.start}..{train.stop - 1} "
+                          f"overlap test seeds {test.start}..{test.stop - 1}; move seeds.test_start")
+    return resolved

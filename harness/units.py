@@ -1,0 +1,112 @@
+"""Expanding a resolved suite into evaluation units, each with an id that hashes everything that
+determines its result (method + config, task + adapter version, regime, seed, image size)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from harness.errors import ConfigError
+from harness.suite import MethodEntry, ResolvedSuite
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def short_hash(obj: Any, n: int = 16) -> str:
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:n]
+
+
+def build_config(method_cls: type, entry: MethodEntry, resolved: ResolvedSuite) -> Any:
+    """The method's typed Config with the suite's overlay (and the profile's model size) applied."""
+    cfg_cls = method_cls.Config
+    fields = {f.name: f for f in dataclasses.fields(cfg_cls)} if dataclasses.is_dataclass(cfg_cls) else {}
+    overlay = dict(entry.config)
+    if resolved.model is not None and "model" in fields and "model" not in overlay:
+        overlay["model"] = resolved.model
+    unknown = sorted(set(overlay) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{resolved.spec.path}: method {entry.method!r} (label {entry.label!r}): unknown config "
+            f"field(s) {unknown}; {cfg_cls.__name__} has: {sorted(fields) or 'no fields'}")
+    for key, value in overlay.items():
+        default = getattr(cfg_cls(), key)
+        if default is not None and not _same_kind(default, value):
+            raise ConfigError(
+                f"{resolved.spec.path}: method {entry.method!r} config field {key!r}: expected "
+                f"{type(default).__name__}, got {value!r}")
+    return cfg_cls(**overlay)
+
+
+def _same_kind(default: Any, value: Any) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, (int, float)):
+        return isinstance(value, (int, float))
+    if isinstance(default, (tuple, list)):
+        return isinstance(value, (tuple, list))
+    return isinstance(value, type(default))
+
+
+def config_dict(config: Any) -> dict:
+    return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else {}
+
+
+@dataclass(frozen=True)
+class EvalUnit:
+    unit_id: str
+    suite: str
+    suite_version: int
+    profile: str
+    method: str
+    label: str
+    config: dict
+    config_hash: str
+    task: str
+    task_version: int
+    robot: str
+    simulator: str
+    regime: str
+    seed: int
+    episode: int  # index within the cell
+    image_size: tuple[int, int]
+
+    def identity(self) -> dict:
+        return identity(self.method, self.config, self.task, self.task_version, self.regime, self.seed,
+                        self.image_size)
+
+
+def identity(method: str, config: dict, task: str, task_version: int, regime: str, seed: int,
+             image_size: tuple[int, int]) -> dict:
+    # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
+    return {"method": method, "config": config, "task": task, "task_version": task_version,
+            "regime": regime, "seed": seed, "image_size": list(image_size)}
+
+
+def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type]) -> list[EvalUnit]:
+    units = []
+    for entry in resolved.methods:
+        cfg = config_dict(build_config(methods[entry.method], entry, resolved))
+        chash = short_hash({"method": entry.method, "config": cfg})
+        for task_name in resolved.tasks:
+            tcls = tasks[task_name]
+            for regime in resolved.regimes:
+                for i, seed in enumerate(resolved.test_seeds()):
+                    ident = identity(entry.method, cfg, task_name, tcls.version, regime, seed,
+                                     resolved.image_size)
+                    units.append(EvalUnit(
+                        unit_id=short_hash(ident, 24), suite=resolved.spec.name,
+                        suite_version=resolved.spec.version, profile=resolved.profile,
+                        method=entry.method, label=entry.label, config=cfg, config_hash=chash,
+                        task=task_name, task_version=tcls.version, robot=tcls.robot,
+                        simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
+                        image_size=resolved.image_size))
+    ids = [u.unit_id for u in units]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "
+                          "so their units would be identical; give them different configs or drop one")
+    return units

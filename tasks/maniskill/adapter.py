@@ -1,0 +1,114 @@
+"""ManiSkill3 tasks on the CPU simulator and the CPU (lavapipe) renderer."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from harness.api import CameraSpec, Observation, TaskSpec
+from tasks.base import StepResult, Task
+from tasks.pointmaps import depth_to_xyz
+from tasks.sim_env import configure_rendering, sapien_failure
+
+CAMERA = "base_camera"
+
+
+def _np(x) -> np.ndarray:
+    """ManiSkill returns batched torch tensors even on the CPU backend; take the single env."""
+    if hasattr(x, "cpu"):
+        x = x.cpu().numpy()
+    x = np.asarray(x)
+    return x[0] if x.ndim and x.shape[0] == 1 else x
+
+
+class ManiSkillTask(Task):
+    simulator = "maniskill"
+    env_id: ClassVar[str]
+    robot_uid: ClassVar[str] = "panda"
+    control = "pd_joint_pos"
+
+    def _build(self) -> None:
+        configure_rendering()
+        try:
+            import gymnasium as gym
+            import mani_skill.envs  # noqa: F401  (registers the environments)
+        except ImportError as e:
+            raise sapien_failure(e) from e
+        h, w = self.options.image_size
+        obs_mode = "rgb+depth+segmentation" if self.options.render else "state_dict"
+        kwargs = dict(obs_mode=obs_mode, control_mode=self.control, sim_backend="cpu",
+                      render_backend="cpu", robot_uids=self.robot_uid,
+                      # The runner enforces the horizon; experts may run past the env's default.
+                      max_episode_steps=10 * self.horizon)
+        if self.options.render:
+            kwargs["sensor_configs"] = dict(width=w, height=h)
+        try:
+            self.env = gym.make(self.env_id, **kwargs)
+        except Exception as e:  # SAPIEN raises RuntimeError for a missing Vulkan device
+            raise sapien_failure(e) from e
+        u = self.env.unwrapped
+        space = self.env.action_space
+        self._spec = TaskSpec(
+            name=self.name, simulator=self.simulator, robot=self.robot, instruction=self.instruction,
+            horizon=self.horizon, control=self.control, action_dim=int(space.shape[-1]),
+            action_low=np.asarray(space.low, np.float32).reshape(-1),
+            action_high=np.asarray(space.high, np.float32).reshape(-1),
+            control_dt=float(1.0 / u.control_freq), proprio_dim=16, image_size=(h, w))
+        robot_links = {link.name for link in u.agent.robot.links}
+        self._robot_ids = np.array(sorted(
+            i for i, obj in u.segmentation_id_map.items()
+            if type(obj).__name__ == "Link" and obj.name in robot_links), dtype=np.int64)
+
+    @property
+    def spec(self) -> TaskSpec:
+        return self._spec
+
+    def reset(self, seed: int) -> Observation:
+        obs, _ = self.env.reset(seed=int(seed))
+        return self._observation(obs)
+
+    def step(self, action: np.ndarray) -> StepResult:
+        obs, _, _, _, info = self.env.step(self.check_action(action))
+        return StepResult(self._observation(obs), bool(_np(info["success"])))
+
+    def close(self) -> None:
+        self.env.close()
+
+    # -- observation -----------------------------------------------------------------------
+    def privileged(self) -> dict:
+        """Simulator state for experts and oracles (world frame)."""
+        u = self.env.unwrapped
+        out = {"tcp_pose": np.concatenate([_np(u.agent.tcp.pose.p), _np(u.agent.tcp.pose.q)])}
+        for name in ("cube", "goal_site"):
+            if hasattr(u, name):
+                pose = getattr(u, name).pose
+                out[f"{name}_pose"] = np.concatenate([_np(pose.p), _np(pose.q)]).astype(np.float32)
+        return out
+
+    def _observation(self, obs: dict) -> Observation:
+        proprio = np.concatenate([_np(obs["agent"]["qpos"]), _np(obs["extra"]["tcp_pose"])]).astype(np.float32)
+        fields: dict = {}
+        if self.options.render:
+            sensor = obs["sensor_data"][CAMERA]
+            param = obs["sensor_param"][CAMERA]
+            world2cam = np.eye(4)
+            world2cam[:3, :] = _np(param["extrinsic_cv"])
+            camera = CameraSpec(intrinsics=_np(param["intrinsic_cv"]).astype(np.float64),
+                                cam2world=np.linalg.inv(world2cam))
+            depth = _np(sensor["depth"])[..., 0].astype(np.float32) / 1000.0  # int16 millimetres
+            seg = _np(sensor["segmentation"])[..., 0]
+            fields = dict(rgb=_np(sensor["rgb"]).astype(np.uint8), depth=depth,
+                          xyz=depth_to_xyz(depth, camera), robot_mask=np.isin(seg, self._robot_ids),
+                          camera=camera)
+        return Observation(proprio=proprio, instruction=self.instruction,
+                           privileged=self.privileged(), **fields)
+
+
+class PickCube(ManiSkillTask):
+    name = "maniskill/PickCube"
+    env_id = "PickCube-v1"
+    robot = "panda"
+    instruction = "pick up the red cube and move it to the green goal"
+    horizon = 100
+    expert = "tasks.experts.maniskill_motion_planning:MotionPlanningExpert"

@@ -1,0 +1,136 @@
+"""robosuite 1.5 tasks on MuJoCo, rendered on the CPU through EGL (or OSMesa)."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from harness.api import CameraSpec, Observation, TaskSpec
+from tasks.base import StepResult, Task
+from tasks.pointmaps import depth_to_xyz
+from tasks.sim_env import configure_rendering, mujoco_failure
+
+# Geoms whose names start with these belong to the robot (arm, gripper, mount): robosuite's own
+# 'robot_only' segmentation is silently treated as 'element', so the mask is built from names.
+ROBOT_GEOM_PREFIXES = ("robot0_", "gripper0_", "mount0_", "fixed_mount0_")
+
+
+class RobosuiteTask(Task):
+    simulator = "robosuite"
+    env_name: ClassVar[str]
+    robosuite_robot: ClassVar[str] = "Panda"
+    camera: ClassVar[str] = "agentview"
+    control = "osc_pose_delta"
+    control_freq: ClassVar[int] = 20
+
+    def _build(self) -> None:
+        configure_rendering()
+        try:
+            import robosuite
+            from robosuite.utils import camera_utils
+        except Exception as e:  # mujoco raises at import when its GL back-end is missing
+            raise mujoco_failure(e) from e
+        self._camera_utils = camera_utils
+        render = self.options.render
+        h, w = self.options.image_size
+        try:
+            self.env = robosuite.make(
+                self.env_name, robots=self.robosuite_robot, has_renderer=False,
+                has_offscreen_renderer=render, use_camera_obs=render,
+                camera_names=self.camera, camera_heights=h, camera_widths=w,
+                camera_depths=render, camera_segmentations="element" if render else None,
+                # hard_reset=False: reset in 0.03 s instead of 1.2 s, and the render context survives.
+                hard_reset=False, control_freq=self.control_freq, horizon=10 * self.horizon,
+                ignore_done=True, reward_shaping=False)
+            if render:
+                self._fast_render_context()
+            self.env.reset()
+        except Exception as e:
+            raise mujoco_failure(e) from e
+        low, high = self.env.action_spec
+        self._spec = TaskSpec(
+            name=self.name, simulator=self.simulator, robot=self.robot, instruction=self.instruction,
+            horizon=self.horizon, control=self.control, action_dim=int(low.shape[0]),
+            action_low=np.asarray(low, np.float32), action_high=np.asarray(high, np.float32),
+            control_dt=1.0 / self.control_freq, proprio_dim=16, image_size=(h, w))
+        model = self.env.sim.model
+        self._robot_geoms = np.array(
+            [i for i in range(model.ngeom)
+             if (model.geom_id2name(i) or "").startswith(ROBOT_GEOM_PREFIXES)], dtype=np.int64)
+
+    def _fast_render_context(self) -> None:
+        """Reflections and MSAA off: about 3x faster CPU rendering with no effect on depth/masks."""
+        import mujoco
+        from robosuite.utils.binding_utils import MjRenderContextOffscreen
+
+        sim = self.env.sim
+        sim.model._model.vis.quality.offsamples = 0
+        sim._render_context_offscreen = None
+        ctx = MjRenderContextOffscreen(sim, device_id=-1)
+        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+
+    @property
+    def spec(self) -> TaskSpec:
+        return self._spec
+
+    def reset(self, seed: int) -> Observation:
+        # robosuite draws robot noise and object placement from env.rng; the placement sampler keeps
+        # its own reference, so both are replaced to make the seed alone decide the initial state.
+        rng = np.random.default_rng(int(seed))
+        self.env.rng = rng
+        sampler = getattr(self.env, "placement_initializer", None)
+        if sampler is not None:
+            _set_rng(sampler, rng)
+        obs = self.env.reset()
+        return self._observation(obs)
+
+    def step(self, action: np.ndarray) -> StepResult:
+        obs, _, _, _ = self.env.step(self.check_action(action))
+        return StepResult(self._observation(obs), bool(self.env._check_success()))
+
+    def close(self) -> None:
+        self.env.close()
+
+    # -- observation -----------------------------------------------------------------------
+    def privileged(self, obs: dict) -> dict:
+        keys = [k for k in obs if k.endswith(("_pos", "_quat")) and not k.startswith("robot0_joint")]
+        return {k: np.asarray(obs[k], np.float32).copy() for k in keys}
+
+    def camera_spec(self) -> CameraSpec:
+        h, w = self.options.image_size
+        cu = self._camera_utils
+        return CameraSpec(intrinsics=np.asarray(cu.get_camera_intrinsic_matrix(self.env.sim, self.camera, h, w)),
+                          cam2world=np.asarray(cu.get_camera_extrinsic_matrix(self.env.sim, self.camera)))
+
+    def _observation(self, obs: dict) -> Observation:
+        proprio = np.concatenate([obs["robot0_joint_pos"], obs["robot0_eef_pos"], obs["robot0_eef_quat"],
+                                  obs["robot0_gripper_qpos"]]).astype(np.float32)
+        fields: dict = {}
+        if self.options.render:
+            c = self.camera
+            # robosuite returns images in the OpenGL convention (bottom row first): flip back.
+            rgb = np.ascontiguousarray(obs[f"{c}_image"][::-1])
+            depth = self._camera_utils.get_real_depth_map(self.env.sim, obs[f"{c}_depth"][::-1, :, 0])
+            depth = np.ascontiguousarray(depth, dtype=np.float32)
+            seg = obs[f"{c}_segmentation_element"][::-1, :, 0]
+            camera = self.camera_spec()
+            fields = dict(rgb=rgb.astype(np.uint8), depth=depth, xyz=depth_to_xyz(depth, camera),
+                          robot_mask=np.isin(seg, self._robot_geoms), camera=camera)
+        return Observation(proprio=proprio, instruction=self.instruction,
+                           privileged=self.privileged(obs), **fields)
+
+
+def _set_rng(sampler, rng) -> None:
+    sampler.rng = rng
+    for child in getattr(sampler, "samplers", {}).values():  # SequentialCompositeSampler
+        _set_rng(child, rng)
+
+
+class Lift(RobosuiteTask):
+    name = "robosuite/Lift"
+    env_name = "Lift"
+    robot = "panda"
+    instruction = "lift the red cube off the table"
+    horizon = 150
+    expert = "tasks.experts.robosuite_osc:LiftExpert"

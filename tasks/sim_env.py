@@ -1,0 +1,52 @@
+"""Process-level environment set-up shared by the simulator adapters: rendering back-ends and the
+messages that name the missing system package when a simulator cannot start."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+from harness.errors import SimulatorUnavailable
+
+SETUP_HINT = "run `sudo bash scripts/setup_system.sh` (or see README, Set-up)"
+
+
+def configure_rendering() -> None:
+    """Set before mujoco / sapien are imported; a user's own setting wins."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    if not os.environ.get("XDG_RUNTIME_DIR"):
+        # svulkan2 warns on every start without one; any private writable folder will do.
+        path = os.path.join(tempfile.gettempdir(), f"harness-xdg-{os.getuid()}")
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        os.environ["XDG_RUNTIME_DIR"] = path
+
+
+def sapien_failure(err: BaseException) -> SimulatorUnavailable:
+    text = str(err)
+    low = text.lower()
+    if "physical device" in low or "vulkan" in low or "render" in low:
+        return SimulatorUnavailable(
+            "ManiSkill3/SAPIEN could not start its renderer (" + text.strip()[:200] + "). SAPIEN needs "
+            "Vulkan on llvmpipe from Mesa >= 25: add bookworm-backports and "
+            "`apt-get install -t bookworm-backports mesa-vulkan-drivers libvulkan1`; " + SETUP_HINT)
+    if "eoferror" in low or "download" in low:
+        return SimulatorUnavailable(
+            "ManiSkill3 asked to download assets, which cannot be fetched here (" + text[:200] + ")")
+    return SimulatorUnavailable(f"ManiSkill3/SAPIEN failed to start: {text[:300]}")
+
+
+def mujoco_failure(err: BaseException) -> SimulatorUnavailable:
+    text = str(err)
+    gl = os.environ.get("MUJOCO_GL", "egl")
+    pkg = {"egl": "libegl1 libegl-mesa0 libgl1-mesa-dri", "osmesa": "libosmesa6"}.get(gl, "libegl1")
+    low = text.lower()
+    if "egl" in low or "osmesa" in low or "gl" in low or "display" in low:
+        return SimulatorUnavailable(
+            f"MuJoCo could not render with MUJOCO_GL={gl} ({text.strip()[:200]}). "
+            f"Install `apt-get install {pkg}`, or set MUJOCO_GL=osmesa with libosmesa6; " + SETUP_HINT)
+    if "get_joint_qpos_addr" in low or isinstance(err, AssertionError):
+        return SimulatorUnavailable(
+            "robosuite 1.5.2 failed on reset, which happens with mujoco other than 3.3.x: "
+            "`pip install mujoco==3.3.7`")
+    return SimulatorUnavailable(f"robosuite/MuJoCo failed to start: {text[:300]}")
