@@ -23,17 +23,20 @@ def configure_rendering() -> None:
 
 
 def sapien_failure(err: BaseException) -> SimulatorUnavailable:
-    text = str(err)
+    text = str(err).strip()
     low = text.lower()
-    if "physical device" in low or "vulkan" in low or "render" in low:
-        return SimulatorUnavailable(
-            "ManiSkill3/SAPIEN could not start its renderer (" + text.strip()[:200] + "). SAPIEN needs "
-            "Vulkan on llvmpipe from Mesa >= 25: add bookworm-backports and "
-            "`apt-get install -t bookworm-backports mesa-vulkan-drivers libvulkan1`; " + SETUP_HINT)
-    if "eoferror" in low or "download" in low:
+    if "eoferror" in low or "download" in low or isinstance(err, EOFError):
         return SimulatorUnavailable(
             "ManiSkill3 asked to download assets, which cannot be fetched here (" + text[:200] + ")")
-    return SimulatorUnavailable(f"ManiSkill3/SAPIEN failed to start: {text[:300]}")
+    if isinstance(err, ImportError):
+        return SimulatorUnavailable(f"ManiSkill3 is not importable ({text[:200]}): pip install mani-skill==3.0.1")
+    # SAPIEN needs a Vulkan device even without cameras (materials need one); its errors read
+    # "Failed to find a supported physical device" or "vk::createInstanceUnique: ErrorIncompatibleDriver".
+    return SimulatorUnavailable(
+        f"ManiSkill3/SAPIEN failed to start ({text[:200]}). SAPIEN renders on the CPU with Vulkan "
+        "on llvmpipe from Mesa >= 25 (Debian package mesa-vulkan-drivers from bookworm-backports, "
+        "plus libvulkan1): add bookworm-backports, then "
+        "`apt-get install -t bookworm-backports mesa-vulkan-drivers libvulkan1`; " + SETUP_HINT)
 
 
 def mujoco_failure(err: BaseException) -> SimulatorUnavailable:

@@ -20,7 +20,11 @@ class RobosuiteTask(Task):
     simulator = "robosuite"
     env_name: ClassVar[str]
     robosuite_robot: ClassVar[str] = "Panda"
-    camera: ClassVar[str] = "agentview"
+    camera: ClassVar[str] = "frontview"
+    # robosuite's own views show either the table (agentview) or a distant robot (frontview); the
+    # camera is moved to a three-quarter view that sees arm and objects, as ManiSkill's base camera
+    # does: (eye, target, vertical field of view in degrees), world frame.
+    camera_pose: ClassVar[tuple | None] = ((0.6, 0.45, 1.5), (-0.25, 0.0, 0.9), 60.0)
     control = "osc_pose_delta"
     control_freq: ClassVar[int] = 20
 
@@ -44,6 +48,7 @@ class RobosuiteTask(Task):
                 hard_reset=False, control_freq=self.control_freq, horizon=10 * self.horizon,
                 ignore_done=True, reward_shaping=False)
             if render:
+                self._place_camera()
                 self._fast_render_context()
             self.env.reset()
         except Exception as e:
@@ -58,6 +63,16 @@ class RobosuiteTask(Task):
         self._robot_geoms = np.array(
             [i for i in range(model.ngeom)
              if (model.geom_id2name(i) or "").startswith(ROBOT_GEOM_PREFIXES)], dtype=np.int64)
+
+    def _place_camera(self) -> None:
+        if self.camera_pose is None:
+            return
+        eye, target, fovy = self.camera_pose
+        model = self.env.sim.model._model
+        cid = self.env.sim.model.camera_name2id(self.camera)
+        model.cam_pos[cid] = eye
+        model.cam_quat[cid] = look_at_quat(np.asarray(eye, float), np.asarray(target, float))
+        model.cam_fovy[cid] = fovy
 
     def _fast_render_context(self) -> None:
         """Reflections and MSAA off: about 3x faster CPU rendering with no effect on depth/masks."""
@@ -119,6 +134,20 @@ class RobosuiteTask(Task):
                           robot_mask=np.isin(seg, self._robot_geoms), camera=camera)
         return Observation(proprio=proprio, instruction=self.instruction,
                            privileged=self.privileged(obs), **fields)
+
+
+def look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """MuJoCo camera orientation (w, x, y, z) looking from eye at target, world z up.
+    A MuJoCo camera looks along its -z axis with +y up."""
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    z = -forward
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    rot = np.stack([x, np.cross(z, x), z], axis=1)
+    from scipy.spatial.transform import Rotation
+
+    qx, qy, qz, qw = Rotation.from_matrix(rot).as_quat()
+    return np.array([qw, qx, qy, qz])
 
 
 def _set_rng(sampler, rng) -> None:
