@@ -35,6 +35,7 @@ def _cmd_list(args) -> int:
         for name in METHODS.names():
             cls = METHODS.get(name)
             extra = f"  (stand-in for {cls.stand_in_for})" if cls.stand_in_for else ""
+            extra += "  (reads privileged simulator state)" if getattr(cls, "privileged", False) else ""
             print(f"{name:24s} capabilities: {', '.join(sorted(cls.capabilities))}{extra}")
     elif args.what == "tasks":
         print(f"{'task':28s} {'simulator':10s} {'robot':8s} {'horizon':>7s}  {'regimes':18s} instruction")

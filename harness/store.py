@@ -27,7 +27,9 @@ EPISODES = "episodes.jsonl"
 ERRORS = "errors.jsonl"
 INVOCATIONS = "invocations.jsonl"
 # The keys that say which run a folder holds: a resume must match them exactly.
-IDENTITY_KEYS = ("suite", "suite_version", "suite_sha256", "profile")
+# unit_ids_hash changes when a method or task version changes the units: such a folder's records
+# would no longer match the plan, so it is refused rather than mixed.
+IDENTITY_KEYS = ("suite", "suite_version", "suite_sha256", "profile", "unit_ids_hash")
 REQUIRED_COLUMNS = {"unit_id": str, "method": str, "label": str, "task": str, "regime": str,
                     "seed": int, "success": bool, "steps": int}
 
