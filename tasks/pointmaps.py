@@ -17,11 +17,13 @@ def depth_to_xyz(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
     k = camera.intrinsics
     u, v = np.meshgrid(np.arange(w, dtype=np.float64) + 0.5, np.arange(h, dtype=np.float64) + 0.5)
     z = depth.astype(np.float64)
+    valid = np.isfinite(z) & (z > 0)
+    z = np.where(valid, z, np.nan)  # inf * 0 in the matmul would warn; NaN just propagates
     x = (u - k[0, 2]) * z / k[0, 0]
     y = (v - k[1, 2]) * z / k[1, 1]
     cam = np.stack([x, y, z], axis=-1)
     world = cam @ camera.cam2world[:3, :3].T + camera.cam2world[:3, 3]
-    world[~(np.isfinite(z) & (z > 0))] = np.nan
+    world[~valid] = np.nan
     return world.astype(np.float32)
 
 
