@@ -76,6 +76,19 @@ def _run_dir(name: str, results_dir: str) -> Path:
                        + (f"; did you mean {', '.join(near)}?" if near else ""))
 
 
+def _cmd_tables(args) -> int:
+    from harness.tables.base import Rendered
+    from harness.tables.generate import write_tables
+
+    report = write_tables(args.source or ["paper"], Path(args.out), results_dir=Path(args.results_dir))
+    for source, item in report:
+        if isinstance(item, Rendered):
+            print(f"[{source}] wrote {item.name}.tex and {item.name}.md")
+        else:
+            print(f"[{source}] skipped {item.name}: {item.reason}")
+    return 0
+
+
 def _cmd_doctor(args) -> int:
     from harness.doctor import doctor
 
@@ -104,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("runs", nargs="+", help="run folders or run ids under --results-dir")
     s.add_argument("--results-dir", default="results/runs")
     s.set_defaults(fn=_cmd_show)
+
+    t = sub.add_parser("tables", help="write the paper's tables (LaTeX + Markdown) from results")
+    t.add_argument("--source", nargs="+", help="paper | latest | RUN ... (default: paper)")
+    t.add_argument("--out", default="paper_tables")
+    t.add_argument("--results-dir", default="results/runs")
+    t.set_defaults(fn=_cmd_tables)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
     d.set_defaults(fn=_cmd_doctor)

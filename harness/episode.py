@@ -75,7 +75,7 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
     info = policy.episode_info() if hasattr(policy, "episode_info") else {}
     return {
         "unit_id": unit.unit_id, "suite": unit.suite, "suite_version": unit.suite_version,
-        "profile": unit.profile, "method": unit.method, "label": unit.label,
+        "profile": unit.profile, "method": unit.method, "label": unit.label, "variant": unit.variant,
         "config_hash": unit.config_hash, "task": unit.task, "robot": unit.robot,
         "simulator": unit.simulator, "regime": unit.regime, "seed": unit.seed,
         "episode": unit.episode, "success": success, "steps": steps, "chunks": chunks,

@@ -17,7 +17,7 @@ PROFILES = ("ci", "small", "paper")
 TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
             "seeds", "profiles", "default_profile", "image_size"}
 PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"}
-METHOD_KEYS = {"method", "label", "config"}
+METHOD_KEYS = {"method", "label", "config", "variant"}
 SEED_KEYS = {"train_start", "test_start"}
 
 
@@ -26,6 +26,7 @@ class MethodEntry:
     method: str
     label: str
     config: dict[str, Any] = field(default_factory=dict)
+    variant: str | None = None  # a named configuration (e.g. an ablation row); tables key on it
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,10 @@ def load_suite(path: Path) -> SuiteSpec:
             raise c.fail(f"{where}.label", "a non-empty string", label)
         cfg = m.get("config") or {}
         c.mapping(f"{where}.config", cfg)
-        methods.append(MethodEntry(m["method"], label, dict(cfg)))
+        variant = m.get("variant")
+        if variant is not None and (not isinstance(variant, str) or not variant):
+            raise c.fail(f"{where}.variant", "a non-empty string", variant)
+        methods.append(MethodEntry(m["method"], label, dict(cfg), variant))
     labels = [m.label for m in methods]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:

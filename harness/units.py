@@ -64,6 +64,7 @@ class EvalUnit:
     profile: str
     method: str
     label: str
+    variant: str | None
     config: dict
     config_hash: str
     task: str
@@ -101,7 +102,8 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
-                        method=entry.method, label=entry.label, config=cfg, config_hash=chash,
+                        method=entry.method, label=entry.label, variant=entry.variant, config=cfg,
+                        config_hash=chash,
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
                         image_size=resolved.image_size))

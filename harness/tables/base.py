@@ -1,0 +1,144 @@
+"""What every table module shares: the number format of the paper, best-value marks, booktabs
+LaTeX and a Markdown twin, and the column labels (a stand-in is always labelled as one)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from harness.results import ResultSet
+
+# The paper's column names for the systems it reports. Our runs never borrow these: a method of
+# ours is shown under its own label, with "(stand-in)" where it imitates one of these systems.
+PAPER_LABELS: dict[str, tuple[str, str]] = {  # key: (LaTeX, Markdown)
+    "gr00t-n1.7": ("GR00T~N1.7", "GR00T N1.7"),
+    "gr00t-n1.5": ("GR00T~N1.5", "GR00T N1.5"),
+    "pi0.5": (r"$\pi_{0.5}$", "π0.5"),
+    "pi0": (r"$\pi_0$", "π0"),
+    "vpp": ("VPP", "VPP"),
+    "cosmos-policy": ("Cosmos~Policy", "Cosmos Policy"),
+    "pointaction": (r"\textbf{PointAction (Ours)}", "**PointAction (Ours)**"),
+    "tesseract": ("TesserAct", "TesserAct"),
+    "4dnex": ("4DNeX", "4DNeX"),
+    "lvp": ("LVP", "LVP"),
+    "wan2.1-14b": ("Wan 2.1 14B", "Wan 2.1 14B"),
+    "pointaction+streamvggt": ("Ours* (w. StreamVGGT)", "Ours* (w. StreamVGGT)"),
+    "megasam-on-ours": ("MegaSAM (on our RGB)", "MegaSAM (on our RGB)"),
+    "da3-on-ours": ("DepthAnything-V3 (on our RGB)", "DepthAnything-V3 (on our RGB)"),
+}
+
+
+def tex_escape(s: str) -> str:
+    return (s.replace("\\", r"\textbackslash{}").replace("&", r"\&").replace("%", r"\%")
+            .replace("_", r"\_").replace("#", r"\#"))
+
+
+def column_label(rs: ResultSet, method: str, label: str | None = None) -> tuple[str, str]:
+    """(LaTeX, Markdown) heading for a method column."""
+    if rs.kind == "paper":
+        return PAPER_LABELS.get(method, (tex_escape(method), method))
+    text = label or method
+    stand_in = _stand_in_for(method)
+    if stand_in and "stand-in" not in text.lower():
+        text = f"{text} (stand-in)"
+    return tex_escape(text), text
+
+
+def _stand_in_for(method: str) -> str | None:
+    from harness.catalog import METHODS
+
+    if method not in METHODS:
+        return None
+    try:
+        return METHODS.get(method).stand_in_for
+    except Exception:  # an unimportable plugin still gets a column, just without the mark
+        return None
+
+
+@dataclass
+class Num:
+    """One displayed number. None renders as the missing mark."""
+
+    value: float | None
+    digits: int = 1
+    bold: bool = False
+    pad: bool = True  # \phantom{0} before a single-digit value, so columns align as in the paper
+
+    def text(self) -> str:
+        return "-" if self.value is None else f"{self.value:.{self.digits}f}"
+
+    def shown(self) -> float | None:
+        return None if self.value is None else round(self.value, self.digits)
+
+    def latex(self) -> str:
+        if self.value is None:
+            return "-"
+        s = self.text()
+        if self.pad and abs(self.value) < 10 and not s.startswith("-"):
+            s = r"\phantom{0}" + s
+        return rf"\textbf{{{s}}}" if self.bold else s
+
+    def md(self) -> str:
+        return f"**{self.text()}**" if self.bold and self.value is not None else self.text()
+
+
+def mark_best(nums: list[Num], higher_is_better: bool = True) -> None:
+    """Bold the best displayed value(s); ties (equal after rounding) are all bold."""
+    shown = [n.shown() for n in nums if n.value is not None]
+    if not shown:
+        return
+    best = max(shown) if higher_is_better else min(shown)
+    for n in nums:
+        n.bold = n.value is not None and n.shown() == best
+
+
+@dataclass
+class Rendered:
+    name: str
+    latex: str
+    markdown: str
+    # key (row, column[, regime]) -> (value as shown, bold?): what audits and tests read
+    values: dict[tuple, tuple] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Skipped:
+    name: str
+    reason: str
+
+
+def booktabs(colspec: str, header: list[str], body: list[list[str] | str]) -> str:
+    """A tabular: header row, \\midrule, body rows (a str item is emitted as is, e.g. a rule)."""
+    lines = [rf"\begin{{tabular}}{{{colspec}}}", r"\toprule", " & ".join(header) + r" \\", r"\midrule"]
+    for row in body:
+        lines.append(row if isinstance(row, str) else " & ".join(row) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines)
+
+
+def table_env(label: str, caption: str, inner: str) -> str:
+    return "\n".join([r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}", rf"\label{{{label}}}",
+                      inner, r"\end{table}", ""])
+
+
+def md_table(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def source_note(rs: ResultSet) -> str:
+    if rs.kind == "paper":
+        return "Numbers as published in the paper (results/paper)."
+    runs = ", ".join(sorted({m.get("run_id", "?") for m in rs.manifests}))
+    return f"Numbers from this harness's runs ({runs}); not the paper's."
+
+
+class Table:
+    name: ClassVar[str]
+    label: ClassVar[str]
+    title: ClassVar[str]
+
+    def build(self, rs: ResultSet) -> Rendered | Skipped:
+        raise NotImplementedError
