@@ -3,7 +3,7 @@ VENV ?= .venv
 HARNESS = $(VENV)/bin/harness
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-slow doctor
+.PHONY: setup demo test test-slow doctor regression tables
 
 setup:
 	bash scripts/setup.sh
@@ -19,3 +19,9 @@ test-slow: setup
 
 doctor: setup
 	$(HARNESS) doctor
+
+regression: setup
+	bash scripts/ci_regression.sh
+
+tables: setup
+	$(HARNESS) tables --source paper

@@ -126,6 +126,8 @@ class Method:
     needs_training: ClassVar[bool] = False
     # "stand-in for X" when this method imitates a system whose weights are not available here.
     stand_in_for: ClassVar[str | None] = None
+    # The paper's column this method is compared with (`harness compare`), e.g. "vpp"; None if none.
+    paper_key: ClassVar[str | None] = None
 
     def __init__(self, config: Any | None = None) -> None:
         self.config = config if config is not None else self.Config()

@@ -89,6 +89,43 @@ def _cmd_tables(args) -> int:
     return 0
 
 
+def _cmd_audit(args) -> int:
+    from harness.audit import audit, format_verdicts
+    from harness.results import load_source
+
+    verdicts = audit(load_source(args.source, Path(args.results_dir)))
+    print(format_verdicts(verdicts))
+    return 1 if args.strict and any(v.consistent is False for v in verdicts) else 0
+
+
+def _cmd_check(args) -> int:
+    from harness.check import compare_runs, format_checks, reference_for, update_reference
+
+    run_dir = _run_dir(args.run, args.results_dir)
+    against = Path(args.against) if args.against else None
+    if against is None:
+        import json
+
+        profile = json.loads((run_dir / "manifest.json").read_text())["profile"]
+        against = Path("results/reference") / profile
+    if args.update_reference:
+        dest = update_reference(run_dir, against)
+        print(f"reference updated: {dest} now holds {run_dir}'s manifest and episodes; commit it deliberately")
+        return 0
+    ref = reference_for(run_dir, against)
+    checks = compare_runs(ref, run_dir)
+    print(f"checking {run_dir} against {ref}")
+    print(format_checks(checks))
+    return 1 if any(c.regression for c in checks) else 0
+
+
+def _cmd_compare(args) -> int:
+    from harness.compare import compare, format_compare
+
+    print(format_compare(compare(_run_dir(args.run, args.results_dir), args.against)))
+    return 0
+
+
 def _cmd_doctor(args) -> int:
     from harness.doctor import doctor
 
@@ -123,6 +160,26 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default="paper_tables")
     t.add_argument("--results-dir", default="results/runs")
     t.set_defaults(fn=_cmd_tables)
+
+    a = sub.add_parser("audit", help="check the paper's prose claims against its tables")
+    a.add_argument("--source", default="paper", help="paper | latest | RUN (default: paper)")
+    a.add_argument("--results-dir", default="results/runs")
+    a.add_argument("--strict", action="store_true", help="exit 1 when a claim is inconsistent")
+    a.set_defaults(fn=_cmd_audit)
+
+    c = sub.add_parser("check", help="regression check of a run against a reference run")
+    c.add_argument("run", help="run folder or run id")
+    c.add_argument("--against", help="reference folder (default: results/reference/<profile>)")
+    c.add_argument("--update-reference", action="store_true",
+                   help="copy this run into the reference folder instead of checking (deliberate)")
+    c.add_argument("--results-dir", default="results/runs")
+    c.set_defaults(fn=_cmd_check)
+
+    cp = sub.add_parser("compare", help="each cell of a run beside the paper's, with intervals")
+    cp.add_argument("run", help="run folder or run id")
+    cp.add_argument("--against", default="paper", choices=["paper"])
+    cp.add_argument("--results-dir", default="results/runs")
+    cp.set_defaults(fn=_cmd_compare)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
     d.set_defaults(fn=_cmd_doctor)

@@ -44,6 +44,8 @@ class Task:
     regimes: ClassVar[tuple[str, ...]] = ("id",)
     # "module:Class" of this task's scripted expert, a Policy built as Class(task_cls, spec, seed).
     expert: ClassVar[str | None] = None
+    # The paper's task this one plays the role of (e.g. "robocasa/OpenDrawer"), for `harness compare`.
+    paper_task: ClassVar[str | None] = None
     # Bump when a change to the adapter changes episode outcomes: it is part of every unit id.
     version: ClassVar[int] = 1
 

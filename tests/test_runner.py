@@ -23,12 +23,12 @@ def strip(records):
 
 def test_smoke_ci_expert_succeeds_and_random_fails(smoke_run):
     out, summary = smoke_run
-    assert summary.total == 12 and summary.ran == 12 and not summary.errors
+    assert summary.total == 20 and summary.ran == 20 and not summary.errors
     table = cell_table([out])
     rates = {(r.label, r.task): r.success_rate for r in table.itertuples()}
     for task in ("maniskill/PickCube", "robosuite/Lift"):
-        assert rates[("Expert (scripted)", task)] >= 2 / 3
-        assert rates[("Random", task)] <= 1 / 3
+        assert rates[("Expert (scripted)", task)] >= 0.8
+        assert rates[("Random", task)] <= 0.2
     for r in table.itertuples():
         assert r.ci_low <= r.success_rate <= r.ci_high
 
@@ -40,14 +40,14 @@ def test_manifest_has_provenance(smoke_run):
     prov = m["provenance"]
     assert "sha" in prov["git"] and "dirty" in prov["git"]
     assert {"torch", "mujoco", "robosuite", "mani-skill"} <= set(prov["packages"])
-    assert m["seeds"]["test"] == [100000, 100001, 100002]
+    assert m["seeds"]["test"] == [100000 + i for i in range(5)]
 
 
 def test_same_command_again_does_no_work(smoke_run):
     out, _ = smoke_run
     before = (out / "episodes.jsonl").read_bytes()
     again = run(RunOptions(suite="smoke", profile="ci", out=out, quiet=True))
-    assert again.ran == 0 and again.skipped == 12
+    assert again.ran == 0 and again.skipped == 20
     assert (out / "episodes.jsonl").read_bytes() == before
 
 
@@ -55,14 +55,14 @@ def test_same_seeds_give_identical_records_apart_from_timings(smoke_run, tmp_pat
     out, _ = smoke_run
     other = tmp_path / "process-run"
     summary = run(RunOptions(suite="smoke", profile="ci", out=other, executor="process", workers=2, quiet=True))
-    assert summary.ran == 12
+    assert summary.ran == 20
     a, b = strip(read_jsonl(out / "episodes.jsonl")), strip(read_jsonl(other / "episodes.jsonl"))
     assert a == b
 
 
 def test_unit_ids_hash_what_determines_the_result():
     units = plan(RunOptions(suite="smoke", profile="ci")).units
-    assert len({u.unit_id for u in units}) == len(units) == 12
+    assert len({u.unit_id for u in units}) == len(units) == 20
     # The same unit under another profile (more episodes) keeps its id: seeds are shared.
     small = {u.unit_id for u in plan(RunOptions(suite="smoke", profile="small")).units}
     assert {u.unit_id for u in units} <= small

@@ -102,12 +102,8 @@ def test_committed_paper_tables_do_not_drift(tmp_path):
         assert (out / "paper" / n).read_text() == (committed / n).read_text(), f"paper_tables/paper/{n} drifted"
 
 
-def test_runs_without_table_results_are_skipped_with_a_reason(tmp_path):
-    from harness.runner import RunOptions, run
-
-    out = tmp_path / "runs" / "smoke"
-    run(RunOptions(suite="smoke", profile="ci", out=out, quiet=True))
-    rs = load_source(str(out))
+def test_runs_without_table_results_are_skipped_with_a_reason():
+    rs = load_source(str(ROOT / "results" / "reference" / "ci" / "smoke"))  # random + expert only
     items = build_all(rs)
     assert all(isinstance(t, Skipped) and t.reason for t in items)
     assert any("simulation" in t.reason for t in items)

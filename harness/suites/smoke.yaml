@@ -13,6 +13,6 @@ episodes: 10
 seeds: {train_start: 0, test_start: 100000}   # disjoint from any training seeds
 default_profile: small
 profiles:
-  ci: {episodes: 3}
+  ci: {episodes: 5}      # 5/5 -> 0/5 is a significant drop even after Holm over 4 cells
   small: {episodes: 10}
   paper: {episodes: 100}
