@@ -14,14 +14,22 @@ from latex_rows import body_rows, table_block
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_TEX = ROOT.parent / "shared" / "paper" / "pointaction.tex"
+# The same seven tables copied verbatim, for a checkout without shared/ beside it.
+VENDORED = ROOT / "tests" / "data" / "paper_tables.tex"
 LABELS = {name: TABLES.get(name).label for name in PAPER_ORDER}
 
 
 @pytest.fixture(scope="module")
 def paper_tex():
+    return (PAPER_TEX if PAPER_TEX.is_file() else VENDORED).read_text()
+
+
+def test_vendored_tables_equal_the_paper():
     if not PAPER_TEX.is_file():
         pytest.skip(f"the paper's LaTeX is not at {PAPER_TEX}")
-    return PAPER_TEX.read_text()
+    paper, vendored = PAPER_TEX.read_text(), VENDORED.read_text()
+    for name in PAPER_ORDER:
+        assert table_block(paper, LABELS[name]) == table_block(vendored, LABELS[name])
 
 
 @pytest.fixture(scope="module")
