@@ -22,8 +22,17 @@ SUITES: Registry[Path] = Registry("suite", check=_is_suite_file, entry_point_gro
 METHODS.register("random", "methods.reference.random_policy:RandomMethod")
 METHODS.register("expert", "methods.reference.expert:ExpertMethod")
 
-TASKS.register("maniskill/PickCube", "tasks.maniskill.adapter:PickCube")
-TASKS.register("robosuite/Lift", "tasks.robosuite.adapter:Lift")
+# sim15: the paper's protocol (10 seen tasks, 5 unseen ones) on the simulators that run here.
+SIM15_SEEN = ["maniskill/PickCube", "maniskill/StackCube", "maniskill/PushCube", "maniskill/PullCube",
+              "maniskill/LiftPegUpright", "maniskill/PullCubeTool", "robosuite/Lift", "robosuite/Stack",
+              "robosuite/PickPlaceCan", "robosuite/PickPlaceBread"]
+SIM15_UNSEEN = ["maniskill/PlaceCubeOnTable", "maniskill/StackCubeSwap", "robosuite/StackSwap",
+                "robosuite/PickPlaceCanOtherBin", "robosuite/LiftBread"]
+for _name in SIM15_SEEN + SIM15_UNSEEN:
+    _sim, _cls = _name.split("/")
+    TASKS.register(_name, f"tasks.{_sim}.tasks:{_cls}")
+# Task groups a suite may name instead of listing tasks.
+TASK_GROUPS = {"sim15/seen": SIM15_SEEN, "sim15/unseen": SIM15_UNSEEN, "sim15": SIM15_SEEN + SIM15_UNSEEN}
 
 for _path in sorted(SUITE_DIR.glob("*.yaml")):
     SUITES.register(_path.stem, _path)  # a Path, not a "module:attr" string: nothing to import

@@ -38,10 +38,10 @@ def _cmd_list(args) -> int:
             extra += "  (reads privileged simulator state)" if getattr(cls, "privileged", False) else ""
             print(f"{name:24s} capabilities: {', '.join(sorted(cls.capabilities))}{extra}")
     elif args.what == "tasks":
-        print(f"{'task':28s} {'simulator':10s} {'robot':8s} {'horizon':>7s}  {'regimes':18s} instruction")
+        print(f"{'task':32s} {'simulator':10s} {'robot':8s} {'horizon':>7s}  {'regimes':18s} instruction")
         for name in TASKS.names():
             d = TASKS.get(name).describe()
-            print(f"{name:28s} {d['simulator']:10s} {d['robot']:8s} {d['horizon']:>7d}  "
+            print(f"{name:32s} {d['simulator']:10s} {d['robot']:8s} {d['horizon']:>7d}  "
                   f"{','.join(d['regimes']):18s} {d['instruction']}")
     else:
         from harness.suite import load_suite
@@ -126,6 +126,19 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_preview(args) -> int:
+    from harness.catalog import TASK_GROUPS, TASKS
+    from harness.preview import preview_regimes
+
+    names = [t for n in (args.tasks or ["sim15/seen"]) for t in TASK_GROUPS.get(n, [n])]
+    for n in names:
+        TASKS.get(n)  # unknown names fail here, with near matches
+    out = Path(args.out) / "artifacts" / "regimes"
+    for path in preview_regimes(names, out, seed=args.seed):
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_doctor(args) -> int:
     from harness.doctor import doctor
 
@@ -180,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--against", default="paper", choices=["paper"])
     cp.add_argument("--results-dir", default="results/runs")
     cp.set_defaults(fn=_cmd_compare)
+
+    pv = sub.add_parser("preview-regimes", help="save id | ood-env pictures per task under RUN/artifacts/regimes")
+    pv.add_argument("--tasks", nargs="+", help="tasks or groups (default: sim15/seen)")
+    pv.add_argument("--out", required=True, help="a run folder (pictures go to its artifacts/regimes/)")
+    pv.add_argument("--seed", type=int, default=100000)
+    pv.set_defaults(fn=_cmd_preview)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
     d.set_defaults(fn=_cmd_doctor)

@@ -92,15 +92,15 @@ CHECKS = [
     Check("mujoco-render", f"apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6, or {SETUP}; "
           "or try MUJOCO_GL=osmesa", _mujoco_render),
     Check("robosuite", "pip install robosuite==1.5.2 mujoco==3.3.7", lambda: _timed_task(
-        "tasks.robosuite.adapter:Lift", False)),
+        "tasks.robosuite.tasks:Lift", False)),
     Check("robosuite-render", f"apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri; or {SETUP}",
-          lambda: _timed_task("tasks.robosuite.adapter:Lift", True)),
+          lambda: _timed_task("tasks.robosuite.tasks:Lift", True)),
     Check("vulkan", "add bookworm-backports and apt-get install -t bookworm-backports mesa-vulkan-drivers "
           f"libvulkan1 ({SETUP} does both)", _vulkan),
     Check("maniskill", f"pip install mani-skill==3.0.1; SAPIEN needs Mesa >= 25 Vulkan: {SETUP}",
-          lambda: _timed_task("tasks.maniskill.adapter:PickCube", False)),
+          lambda: _timed_task("tasks.maniskill.tasks:PickCube", False)),
     Check("maniskill-render", f"SAPIEN renders on lavapipe from Mesa >= 25: {SETUP}",
-          lambda: _timed_task("tasks.maniskill.adapter:PickCube", True)),
+          lambda: _timed_task("tasks.maniskill.tasks:PickCube", True)),
     Check("robocasa (optional)", "RoboCasa365 needs robosuite's master branch and about 10 GB of kitchen "
           "assets (python -m robocasa.scripts.download_kitchen_assets); neither can be fetched here",
           _robocasa),

@@ -7,13 +7,14 @@ folder, so the same command again resumes and does no duplicate work.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness import provenance
-from harness.catalog import METHODS, SUITES, TASKS
+from harness.catalog import METHODS, SUITES, TASK_GROUPS, TASKS
 from harness.errors import ConfigError, HarnessError, IncompatibleError, SimulatorUnavailable
 from harness.executors import make_executor
 from harness.progress import Progress
@@ -63,9 +64,19 @@ def suite_path(name: str) -> Path:
     return Path(SUITES.get(name))
 
 
+def expand_task_groups(names: tuple[str, ...]) -> tuple[str, ...]:
+    out: list[str] = []
+    for n in names:
+        for t in TASK_GROUPS.get(n, [n]):
+            if t not in out:
+                out.append(t)
+    return tuple(out)
+
+
 def plan(opts: RunOptions) -> Plan:
     spec = load_suite(suite_path(opts.suite))
     resolved = resolve(spec, opts.profile)
+    resolved = dataclasses.replace(resolved, tasks=expand_task_groups(resolved.tasks))
     methods = {m.method: METHODS.get(m.method) for m in resolved.methods}
     tasks = {}
     for name in resolved.tasks:
@@ -87,11 +98,14 @@ def plan(opts: RunOptions) -> Plan:
             reason = mcls.unsupported_reason(tcls)
             if reason:
                 problems.append(f"method {entry.method!r} cannot run {tname!r}: {reason}")
+    # Each task runs the suite's regimes it supports (seen tasks: id / ood-env; unseen: ood-task).
     for tname, tcls in tasks.items():
-        for regime in resolved.regimes:
-            if regime not in tcls.regimes:
-                problems.append(f"task {tname!r} does not support regime {regime!r} "
-                                f"(it supports {list(tcls.regimes)})")
+        if not set(resolved.regimes) & set(tcls.regimes):
+            problems.append(f"task {tname!r} supports none of the suite's regimes {list(resolved.regimes)} "
+                            f"(it supports {list(tcls.regimes)})")
+    for regime in resolved.regimes:
+        if not any(regime in t.regimes for t in tasks.values()):
+            problems.append(f"no task of the suite supports regime {regime!r}")
     if problems:
         raise IncompatibleError(f"suite {spec.name!r} (profile {resolved.profile!r}) cannot run:\n  - "
                                 + "\n  - ".join(problems))

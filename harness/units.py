@@ -95,7 +95,7 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
         chash = short_hash({"method": entry.method, "config": cfg})
         for task_name in resolved.tasks:
             tcls = tasks[task_name]
-            for regime in resolved.regimes:
+            for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, regime, seed,
                                      resolved.image_size)

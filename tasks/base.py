@@ -41,9 +41,11 @@ class Task:
     instruction: ClassVar[str]
     horizon: ClassVar[int]
     control: ClassVar[str]
+    # Seen tasks run in id (and ood-env where the adapter randomises appearance); unseen in ood-task.
     regimes: ClassVar[tuple[str, ...]] = ("id",)
     # "module:Class" of this task's scripted expert, a Policy built as Class(task_cls, spec, seed).
     expert: ClassVar[str | None] = None
+    expert_args: ClassVar[dict] = {}  # keyword arguments of that expert for this task
     # The paper's task this one plays the role of (e.g. "robocasa/OpenDrawer"), for `harness compare`.
     paper_task: ClassVar[str | None] = None
     # Bump when a change to the adapter changes episode outcomes: it is part of every unit id.

@@ -12,7 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 @pytest.fixture(scope="session")
 def pickcube_render():
     from tasks.base import TaskOptions
-    from tasks.maniskill.adapter import PickCube
+    from tasks.maniskill.tasks import PickCube
 
     task = PickCube(TaskOptions(render=True))
     yield task
@@ -22,7 +22,7 @@ def pickcube_render():
 @pytest.fixture(scope="session")
 def lift_render():
     from tasks.base import TaskOptions
-    from tasks.robosuite.adapter import Lift
+    from tasks.robosuite.tasks import Lift
 
     task = Lift(TaskOptions(render=True))
     yield task

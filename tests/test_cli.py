@@ -83,11 +83,11 @@ def test_unsupported_regime_refused(capsys, tmp_path):
         name: s
         version: 1
         tasks: [robosuite/Lift]
-        regimes: [ood-env]
+        regimes: [ood-task]
         methods: [random]
     """)
     code, _, err = run_cli(capsys, "run", "--suite", p)
-    assert code == 2 and "does not support regime 'ood-env'" in err
+    assert code == 2 and "supports none of the suite's regimes ['ood-task']" in err
 
 
 def test_bad_method_config_field(capsys, tmp_path):

@@ -24,11 +24,13 @@ def _planning_env(env_id: str, robot_uid: str, control: str):
     import gymnasium as gym
     import mani_skill.envs  # noqa: F401
 
+    import tasks.maniskill.custom_envs  # noqa: F401
+
     return gym.make(env_id, obs_mode="none", control_mode=control, sim_backend="cpu",
                     render_backend="cpu", robot_uids=robot_uid, max_episode_steps=100_000)
 
 
-def plan_actions(env_id: str, robot_uid: str, control: str, seed: int) -> np.ndarray:
+def plan_actions(env_id: str, robot_uid: str, control: str, seed: int, solution: str | None = None) -> np.ndarray:
     import gymnasium as gym
     from mani_skill.examples.motionplanning.panda.run import MP_SOLUTIONS
 
@@ -44,7 +46,7 @@ def plan_actions(env_id: str, robot_uid: str, control: str, seed: int) -> np.nda
 
     rec = Recorder(_planning_env(env_id, robot_uid, control))
     try:
-        MP_SOLUTIONS[env_id](rec, seed=int(seed))
+        MP_SOLUTIONS[solution or env_id](rec, seed=int(seed))
     except Exception as e:  # a failed plan is a failed episode (the runner logs why), not a crash
         raise ExpertPlanError(f"motion planning for {env_id} seed {seed} failed: {e}") from e
     if not rec.actions:
@@ -54,12 +56,6 @@ def plan_actions(env_id: str, robot_uid: str, control: str, seed: int) -> np.nda
 
 class ExpertPlanError(RuntimeError):
     pass
-
-
-def has_solution(env_id: str) -> bool:
-    from mani_skill.examples.motionplanning.panda.run import MP_SOLUTIONS
-
-    return env_id in MP_SOLUTIONS
 
 
 class MotionPlanningExpert:
@@ -75,7 +71,7 @@ class MotionPlanningExpert:
         t = self.task_cls
         self._cursor = 0
         try:
-            self._plan = plan_actions(t.env_id, t.robot_uid, t.control, self.seed)
+            self._plan = plan_actions(t.env_id, t.robot_uid, t.control, self.seed, t.solution)
         except ExpertPlanError as e:
             self._plan, self._error = np.zeros((0, self.spec.action_dim), np.float32), str(e)
 

@@ -9,6 +9,7 @@ import numpy as np
 from harness.api import CameraSpec, Observation, TaskSpec
 from tasks.base import StepResult, Task
 from tasks.pointmaps import depth_to_xyz
+from tasks.regimes import Appearance, ood_appearance
 from tasks.sim_env import configure_rendering, sapien_failure
 
 CAMERA = "base_camera"
@@ -24,15 +25,20 @@ def _np(x) -> np.ndarray:
 
 class ManiSkillTask(Task):
     simulator = "maniskill"
+    regimes = ("id", "ood-env")
     env_id: ClassVar[str]
     robot_uid: ClassVar[str] = "panda"
     control = "pd_joint_pos"
+    # ManiSkill's motion-planning solution to use (its env id); defaults to env_id.
+    solution: ClassVar[str | None] = None
 
     def _build(self) -> None:
         configure_rendering()
         try:
             import gymnasium as gym
             import mani_skill.envs  # noqa: F401  (registers the environments)
+
+            import tasks.maniskill.custom_envs  # noqa: F401  (registers the unseen-task variants)
         except ImportError as e:
             raise sapien_failure(e) from e
         h, w = self.options.image_size
@@ -65,8 +71,33 @@ class ManiSkillTask(Task):
         return self._spec
 
     def reset(self, seed: int) -> Observation:
+        if self.options.regime == "ood-env":
+            self._apply_appearance(ood_appearance(seed))  # before reset, so its render shows it
         obs, _ = self.env.reset(seed=int(seed))
         return self._observation(obs)
+
+    def _apply_appearance(self, look: Appearance) -> None:
+        import sapien
+
+        u = self.env.unwrapped
+        for actor_name, part in (("table-workspace", "table"), ("ground", "floor")):
+            actor = u.scene.actors.get(actor_name)
+            if actor is None:
+                continue
+            for obj in actor._objs:
+                body = obj.find_component_by_type(sapien.render.RenderBodyComponent)
+                for shape in body.render_shapes:
+                    for piece in getattr(shape, "parts", [shape]):
+                        piece.material.base_color_texture = None  # the texture is training's look
+                        piece.material.base_color = [*look.rgb(part).tolist(), 1.0]
+        if not hasattr(self, "_lights"):  # the scene's own lighting, kept to scale from
+            self._lights = [(c, np.array(c.color)) for sub in u.scene.sub_scenes for e in sub.entities
+                            for c in e.components if "Light" in type(c).__name__]
+            self._ambient = [np.array(sub.ambient_light) for sub in u.scene.sub_scenes]
+        for light, colour in self._lights:
+            light.color = (colour * look.light_scale).tolist()
+        for sub, ambient in zip(u.scene.sub_scenes, self._ambient):
+            sub.ambient_light = (ambient * look.light_scale).tolist()
 
     def step(self, action: np.ndarray) -> StepResult:
         obs, _, _, _, info = self.env.step(self.check_action(action))
@@ -80,10 +111,9 @@ class ManiSkillTask(Task):
         """Simulator state for experts and oracles (world frame)."""
         u = self.env.unwrapped
         out = {"tcp_pose": np.concatenate([_np(u.agent.tcp.pose.p), _np(u.agent.tcp.pose.q)])}
-        for name in ("cube", "goal_site"):
-            if hasattr(u, name):
-                pose = getattr(u, name).pose
-                out[f"{name}_pose"] = np.concatenate([_np(pose.p), _np(pose.q)]).astype(np.float32)
+        for name, actor in u.scene.actors.items():  # every object of the scene, by its name
+            pose = actor.pose
+            out[f"{name}_pose"] = np.concatenate([_np(pose.p), _np(pose.q)]).astype(np.float32)
         return out
 
     def _observation(self, obs: dict) -> Observation:
@@ -103,12 +133,3 @@ class ManiSkillTask(Task):
                           camera=camera)
         return Observation(proprio=proprio, instruction=self.instruction,
                            privileged=self.privileged(), **fields)
-
-
-class PickCube(ManiSkillTask):
-    name = "maniskill/PickCube"
-    env_id = "PickCube-v1"
-    robot = "panda"
-    instruction = "pick up the red cube and move it to the green goal"
-    horizon = 100
-    expert = "tasks.experts.maniskill_motion_planning:MotionPlanningExpert"

@@ -9,6 +9,7 @@ import numpy as np
 from harness.api import CameraSpec, Observation, TaskSpec
 from tasks.base import StepResult, Task
 from tasks.pointmaps import depth_to_xyz
+from tasks.regimes import Appearance, ood_appearance
 from tasks.sim_env import configure_rendering, mujoco_failure
 
 # Geoms whose names start with these belong to the robot (arm, gripper, mount): robosuite's own
@@ -16,8 +17,15 @@ from tasks.sim_env import configure_rendering, mujoco_failure
 ROBOT_GEOM_PREFIXES = ("robot0_", "gripper0_", "mount0_", "fixed_mount0_")
 
 
+# robosuite's arena materials by role, for ood-env recolouring (mat_rgba tints their textures).
+ARENA_MATERIALS = {"table": ("table_ceramic", "table_mat", "table_legs_metal"), "floor": ("floorplane",),
+                   "walls": ("walls_mat",)}
+
+
 class RobosuiteTask(Task):
     simulator = "robosuite"
+    regimes = ("id", "ood-env")
+    version = 2  # 2: the scene is built from a fixed seed (object sizes no longer vary per build)
     env_name: ClassVar[str]
     robosuite_robot: ClassVar[str] = "Panda"
     camera: ClassVar[str] = "frontview"
@@ -27,6 +35,7 @@ class RobosuiteTask(Task):
     camera_pose: ClassVar[tuple | None] = ((0.6, 0.45, 1.5), (-0.25, 0.0, 0.9), 60.0)
     control = "osc_pose_delta"
     control_freq: ClassVar[int] = 20
+    env_kwargs: ClassVar[dict] = {}  # extra robosuite.make arguments of this task
 
     def _build(self) -> None:
         configure_rendering()
@@ -46,7 +55,10 @@ class RobosuiteTask(Task):
                 camera_depths=render, camera_segmentations="element" if render else None,
                 # hard_reset=False: reset in 0.03 s instead of 1.2 s, and the render context survives.
                 hard_reset=False, control_freq=self.control_freq, horizon=10 * self.horizon,
-                ignore_done=True, reward_shaping=False)
+                ignore_done=True, reward_shaping=False,
+                # The model is built once from env.rng (Lift's cube size, say): seed it, so every
+                # worker's copy of a task is the same scene. reset(seed) re-seeds placement.
+                seed=0, **self.env_kwargs)
             if render:
                 self._place_camera()
                 self._fast_render_context()
@@ -60,6 +72,7 @@ class RobosuiteTask(Task):
             action_low=np.asarray(low, np.float32), action_high=np.asarray(high, np.float32),
             control_dt=1.0 / self.control_freq, proprio_dim=16, image_size=(h, w))
         model = self.env.sim.model
+        self._light_diffuse = np.array(model._model.light_diffuse)
         self._robot_geoms = np.array(
             [i for i in range(model.ngeom)
              if (model.geom_id2name(i) or "").startswith(ROBOT_GEOM_PREFIXES)], dtype=np.int64)
@@ -89,6 +102,17 @@ class RobosuiteTask(Task):
     def spec(self) -> TaskSpec:
         return self._spec
 
+    def _apply_appearance(self, look: Appearance) -> None:
+        import mujoco
+
+        model = self.env.sim.model._model
+        for part, names in ARENA_MATERIALS.items():
+            for name in names:
+                mid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, name)
+                if mid >= 0:
+                    model.mat_rgba[mid, :3] = look.rgb(part)
+        model.light_diffuse[:] = np.clip(self._light_diffuse * look.light_scale, 0, 1)
+
     def reset(self, seed: int) -> Observation:
         # robosuite draws robot noise and object placement from env.rng; the placement sampler keeps
         # its own reference, so both are replaced to make the seed alone decide the initial state.
@@ -97,12 +121,22 @@ class RobosuiteTask(Task):
         sampler = getattr(self.env, "placement_initializer", None)
         if sampler is not None:
             _set_rng(sampler, rng)
+        if self.options.regime == "ood-env":
+            self._apply_appearance(ood_appearance(seed))  # before reset, so its render shows it
         obs = self.env.reset()
         return self._observation(obs)
 
     def step(self, action: np.ndarray) -> StepResult:
         obs, _, _, _ = self.env.step(self.check_action(action))
-        return StepResult(self._observation(obs), bool(self.env._check_success()))
+        return StepResult(self._observation(obs), bool(self.success()))
+
+    def success(self) -> bool:
+        """The simulator's own success test; a task with another goal in the same scene overrides it."""
+        return self.env._check_success()
+
+    def privileged_extra(self) -> dict:
+        """Task-specific privileged values beyond the observation's object poses (e.g. a target)."""
+        return {}
 
     def close(self) -> None:
         self.env.close()
@@ -110,7 +144,9 @@ class RobosuiteTask(Task):
     # -- observation -----------------------------------------------------------------------
     def privileged(self, obs: dict) -> dict:
         keys = [k for k in obs if k.endswith(("_pos", "_quat")) and not k.startswith("robot0_joint")]
-        return {k: np.asarray(obs[k], np.float32).copy() for k in keys}
+        out = {k: np.asarray(obs[k], np.float32).copy() for k in keys}
+        out.update({k: np.asarray(v, np.float32) for k, v in self.privileged_extra().items()})
+        return out
 
     def camera_spec(self) -> CameraSpec:
         h, w = self.options.image_size
@@ -154,12 +190,3 @@ def _set_rng(sampler, rng) -> None:
     sampler.rng = rng
     for child in getattr(sampler, "samplers", {}).values():  # SequentialCompositeSampler
         _set_rng(child, rng)
-
-
-class Lift(RobosuiteTask):
-    name = "robosuite/Lift"
-    env_name = "Lift"
-    robot = "panda"
-    instruction = "lift the red cube off the table"
-    horizon = 150
-    expert = "tasks.experts.robosuite_osc:LiftExpert"

@@ -1,0 +1,89 @@
+"""The ManiSkill3 tasks of sim15 (Panda, CPU simulation, ManiSkill's motion-planning experts)."""
+
+from __future__ import annotations
+
+from tasks.maniskill.adapter import ManiSkillTask
+
+MP = "tasks.experts.maniskill_motion_planning:MotionPlanningExpert"
+
+
+class PickCube(ManiSkillTask):
+    name = "maniskill/PickCube"
+    env_id = "PickCube-v1"
+    robot = "panda"
+    instruction = "pick up the red cube and move it to the green goal"
+    horizon = 100
+    expert = MP
+
+
+class StackCube(ManiSkillTask):
+    name = "maniskill/StackCube"
+    env_id = "StackCube-v1"
+    robot = "panda"
+    instruction = "stack the red cube on the green cube"
+    horizon = 150
+    expert = MP
+
+
+class PushCube(ManiSkillTask):
+    name = "maniskill/PushCube"
+    env_id = "PushCube-v1"
+    robot = "panda"
+    instruction = "push the cube to the goal region in front of it"
+    horizon = 100
+    expert = MP
+
+
+class PullCube(ManiSkillTask):
+    name = "maniskill/PullCube"
+    env_id = "PullCube-v1"
+    robot = "panda"
+    instruction = "pull the cube back to the goal region behind it"
+    horizon = 100
+    expert = MP
+
+
+class LiftPegUpright(ManiSkillTask):
+    name = "maniskill/LiftPegUpright"
+    env_id = "LiftPegUpright-v1"
+    robot = "panda"
+    instruction = "lift the peg lying on the table and stand it upright"
+    horizon = 250
+    expert = MP
+
+
+class PullCubeTool(ManiSkillTask):
+    name = "maniskill/PullCubeTool"
+    env_id = "PullCubeTool-v1"
+    robot = "panda"
+    instruction = "use the L-shaped tool to pull the cube closer"
+    horizon = 350
+    expert = MP
+
+
+class PlaceCubeOnTable(ManiSkillTask):
+    """Unseen: PickCube's scene with the goal on the table (a new target)."""
+
+    regimes = ("ood-task",)
+
+    name = "maniskill/PlaceCubeOnTable"
+    env_id = "PlaceCubeOnTable-v1"
+    solution = "PickCube-v1"
+    robot = "panda"
+    instruction = "pick up the red cube and place it on the green goal on the table"
+    horizon = 100
+    expert = MP
+
+
+class StackCubeSwap(ManiSkillTask):
+    """Unseen: StackCube's scene, the green cube onto the red one (a new object to pick)."""
+
+    regimes = ("ood-task",)
+
+    name = "maniskill/StackCubeSwap"
+    env_id = "StackCubeSwap-v1"
+    solution = "StackCube-v1"
+    robot = "panda"
+    instruction = "stack the green cube on the red cube"
+    horizon = 150
+    expert = MP
