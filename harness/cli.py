@@ -139,6 +139,16 @@ def _cmd_preview(args) -> int:
     return 0
 
 
+def _cmd_demos(args) -> int:
+    from tasks.demos import DemoConfig, record_demos
+
+    cfg = DemoConfig(task=args.task, n=args.n, robot=args.robot, seed_start=args.seed_start)
+    r = record_demos(cfg, Path(args.out), progress=lambda m: print(m, file=sys.stderr))
+    print(f"{args.out}: {r['episodes']} episodes ({r['frames']} frames) in {r['wall_s']:.0f} s; "
+          f"{r['failures']} expert failures logged in meta/failures.jsonl")
+    return 0
+
+
 def _cmd_doctor(args) -> int:
     from harness.doctor import doctor
 
@@ -199,6 +209,14 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("--out", required=True, help="a run folder (pictures go to its artifacts/regimes/)")
     pv.add_argument("--seed", type=int, default=100000)
     pv.set_defaults(fn=_cmd_preview)
+
+    dm = sub.add_parser("demos", help="record expert demos as a LeRobot v3 dataset (+ lossless depth/masks)")
+    dm.add_argument("--task", required=True)
+    dm.add_argument("--n", type=int, default=100)
+    dm.add_argument("--robot", help="default: the task's robot")
+    dm.add_argument("--out", required=True)
+    dm.add_argument("--seed-start", type=int, default=0, help="first training seed (test seeds start at 100000)")
+    dm.set_defaults(fn=_cmd_demos)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
     d.set_defaults(fn=_cmd_doctor)

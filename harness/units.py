@@ -76,16 +76,13 @@ class EvalUnit:
     episode: int  # index within the cell
     image_size: tuple[int, int]
 
-    def identity(self) -> dict:
-        return identity(self.method, self.config, self.task, self.task_version, self.regime, self.seed,
-                        self.image_size)
 
 
-def identity(method: str, config: dict, task: str, task_version: int, regime: str, seed: int,
+def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
              image_size: tuple[int, int]) -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
     return {"method": method, "config": config, "task": task, "task_version": task_version,
-            "regime": regime, "seed": seed, "image_size": list(image_size)}
+            "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
 
 
 def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type]) -> list[EvalUnit]:
@@ -97,8 +94,8 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
             tcls = tasks[task_name]
             for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
-                    ident = identity(entry.method, cfg, task_name, tcls.version, regime, seed,
-                                     resolved.image_size)
+                    ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
+                                     seed, resolved.image_size)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,

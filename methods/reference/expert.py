@@ -33,4 +33,4 @@ class ExpertMethod(Method):
         if reason:
             raise ValueError(reason)
         factory = import_target(task_cls.expert, f"expert of {task.name!r}")
-        return factory(task_cls, task, seed)
+        return factory(task_cls, task, seed, **task_cls.expert_args)

@@ -48,7 +48,7 @@ class LiftPegUpright(ManiSkillTask):
     env_id = "LiftPegUpright-v1"
     robot = "panda"
     instruction = "lift the peg lying on the table and stand it upright"
-    horizon = 250
+    horizon = 400  # the expert's plans run up to ~360 steps
     expert = MP
 
 
@@ -57,7 +57,7 @@ class PullCubeTool(ManiSkillTask):
     env_id = "PullCubeTool-v1"
     robot = "panda"
     instruction = "use the L-shaped tool to pull the cube closer"
-    horizon = 350
+    horizon = 450  # the expert's plans run up to ~410 steps
     expert = MP
 
 

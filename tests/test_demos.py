@@ -1,0 +1,87 @@
+"""Expert demos in the LeRobot v3 layout: the documented schema, lossless geometry, 49-frame reads,
+and pointmaps that line up with the scene."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tasks.demos import DemoConfig, downsample_indices, read_episode, record_demos
+
+V3_INFO_KEYS = {"codebase_version", "robot_type", "total_episodes", "total_frames", "total_tasks", "chunks_size",
+                "data_files_size_in_mb", "video_files_size_in_mb", "fps", "splits", "data_path", "video_path",
+                "features"}
+V3_FRAME_COLUMNS = {"observation.state", "action", "timestamp", "frame_index", "episode_index", "index",
+                    "task_index"}
+V3_EPISODE_COLUMNS = {"episode_index", "tasks", "length", "data/chunk_index", "data/file_index",
+                      "dataset_from_index", "dataset_to_index", "meta/episodes/chunk_index",
+                      "meta/episodes/file_index"}
+
+
+@pytest.fixture(scope="module", params=["robosuite/Lift", "maniskill/PickCube"])
+def dataset(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos") / request.param.replace("/", "_")
+    result = record_demos(DemoConfig(task=request.param, n=3), out, progress=lambda m: None)
+    return request.param, out, result
+
+
+def test_layout_follows_lerobot_v3(dataset):
+    name, root, result = dataset
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert V3_INFO_KEYS <= set(info) and info["codebase_version"] == "v3.0"
+    assert info["total_episodes"] == 3 == result["episodes"] and info["splits"] == {"train": "0:3"}
+    data = pd.read_parquet(root / info["data_path"].format(chunk_index=0, file_index=0))
+    assert V3_FRAME_COLUMNS <= set(data.columns) and len(data) == info["total_frames"]
+    assert (data["index"].to_numpy() == np.arange(len(data))).all()
+    eps = pd.read_parquet(root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    assert V3_EPISODE_COLUMNS <= set(eps.columns)
+    assert (eps["dataset_to_index"] - eps["dataset_from_index"] == eps["length"]).all()
+    assert eps["length"].sum() == len(data)
+    tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
+    assert list(tasks["task_index"]) == [0] and len(tasks.index[0]) > 5
+    video_key = next(k for k, f in info["features"].items() if f["dtype"] == "video")
+    video = root / info["video_path"].format(video_key=video_key, chunk_index=0, file_index=0)
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(data)
+    cap.release()
+    for feat in ("observation.state", "action"):
+        width = info["features"][feat]["shape"][0]
+        assert {len(x) for x in data[feat]} == {width}
+    stats = json.loads((root / "meta" / "stats.json").read_text())
+    assert set(stats) == {"observation.state", "action"}
+
+
+def test_read_downsamples_to_49_frames_and_rebuilds_xyz(dataset):
+    name, root, _ = dataset
+    ep = read_episode(root, 0)
+    assert ep["rgb"].shape[0] == ep["xyz"].shape[0] == ep["state"].shape[0] == 49
+    assert ep["indices"][0] == 0 and ep["depth"].dtype == np.float32 and ep["robot_mask"].dtype == bool
+    full = read_episode(root, 0, frames=None)
+    assert full["rgb"].shape[0] >= 40
+    assert np.array_equal(downsample_indices(100, 49)[[0, -1]], [0, 99])
+
+
+def test_recorded_pointmaps_put_table_pixels_on_the_table_plane(dataset):
+    """Shown as a point cloud, a recorded episode lines up with the scene: the pixels that the
+    simulator labels as table (not robot, at table height, in the table's extent) lie on its plane."""
+    name, root, _ = dataset
+    ep = read_episode(root, 0, frames=None)
+    table_z = 0.0 if name.startswith("maniskill") else 0.8
+    for t in (0, len(ep["xyz"]) // 2, len(ep["xyz"]) - 1):
+        xyz = ep["xyz"][t].reshape(-1, 3)
+        ok = np.isfinite(xyz).all(1) & ~ep["robot_mask"][t].reshape(-1)
+        near = ok & (np.abs(xyz[:, 2] - table_z) < 0.05) & (np.abs(xyz[:, 0]) < 0.3) & (np.abs(xyz[:, 1]) < 0.3)
+        pts = xyz[near]
+        assert len(pts) > 200
+        assert np.percentile(np.abs(pts[:, 2] - table_z), 90) < 0.01
+
+
+def test_refuses_to_overwrite(dataset):
+    from harness.errors import HarnessError
+
+    name, root, _ = dataset
+    with pytest.raises(HarnessError, match="already holds a dataset"):
+        record_demos(DemoConfig(task=name, n=1), root)
