@@ -31,8 +31,28 @@ SIM15_UNSEEN = ["maniskill/PlaceCubeOnTable", "maniskill/StackCubeSwap", "robosu
 for _name in SIM15_SEEN + SIM15_UNSEEN:
     _sim, _cls = _name.split("/")
     TASKS.register(_name, f"tasks.{_sim}.tasks:{_cls}")
+# Other arms (tasks/robosuite/tasks.py): Sawyer (second pretraining arm), XArm7 and Kinova3 (unseen).
+EMBODIMENTS = {
+    "sawyer": ["robosuite/Lift@sawyer", "robosuite/Stack@sawyer", "robosuite/StackSwap@sawyer"],
+    "xarm7": ["robosuite/Lift@xarm7", "robosuite/Stack@xarm7", "robosuite/PickPlaceBread@xarm7"],
+    "kinova3": ["robosuite/Lift@kinova3", "robosuite/Stack@kinova3", "robosuite/PickPlaceBread@kinova3"],
+}
+_CLASS_SUFFIX = {"sawyer": "Sawyer", "xarm7": "XArm7", "kinova3": "Kinova3"}
+for _robot, _names in EMBODIMENTS.items():
+    for _name in _names:
+        _base = _name.split("/")[1].split("@")[0]
+        TASKS.register(_name, f"tasks.robosuite.tasks:{_base}{_CLASS_SUFFIX[_robot]}")
+# RoboCasa365, the paper's own tasks: runnable only where robocasa and its assets are installed.
+from tasks.robocasa.adapter import SEEN as _RC_SEEN, UNSEEN as _RC_UNSEEN  # noqa: E402  (no simulator import)
+
+for _n in _RC_SEEN + _RC_UNSEEN:
+    TASKS.register(f"robocasa/{_n}", f"tasks.robocasa.adapter:{_n}")
 # Task groups a suite may name instead of listing tasks.
-TASK_GROUPS = {"sim15/seen": SIM15_SEEN, "sim15/unseen": SIM15_UNSEEN, "sim15": SIM15_SEEN + SIM15_UNSEEN}
+TASK_GROUPS = {"sim15/seen": SIM15_SEEN, "sim15/unseen": SIM15_UNSEEN, "sim15": SIM15_SEEN + SIM15_UNSEEN,
+               **{f"embodiment/{r}": names for r, names in EMBODIMENTS.items()},
+               "embodiments": [n for names in EMBODIMENTS.values() for n in names],
+               "robocasa365/seen": [f"robocasa/{n}" for n in _RC_SEEN],
+               "robocasa365/unseen": [f"robocasa/{n}" for n in _RC_UNSEEN]}
 
 for _path in sorted(SUITE_DIR.glob("*.yaml")):
     SUITES.register(_path.stem, _path)  # a Path, not a "module:attr" string: nothing to import

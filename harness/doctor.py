@@ -82,9 +82,12 @@ def _vulkan() -> str:
 
 
 def _robocasa() -> str:
-    import robocasa  # noqa: F401
+    from tasks.robocasa.adapter import robocasa_missing
 
-    return "robocasa importable (its kitchen assets are checked when a RoboCasa task is built)"
+    missing = robocasa_missing()
+    if missing:
+        raise RuntimeError(missing)
+    return "robocasa and its kitchen assets found"
 
 
 CHECKS = [
@@ -101,9 +104,7 @@ CHECKS = [
           lambda: _timed_task("tasks.maniskill.tasks:PickCube", False)),
     Check("maniskill-render", f"SAPIEN renders on lavapipe from Mesa >= 25: {SETUP}",
           lambda: _timed_task("tasks.maniskill.tasks:PickCube", True)),
-    Check("robocasa (optional)", "RoboCasa365 needs robosuite's master branch and about 10 GB of kitchen "
-          "assets (python -m robocasa.scripts.download_kitchen_assets); neither can be fetched here",
-          _robocasa),
+    Check("robocasa (optional)", "suites go on without RoboCasa365 tasks with --skip-unavailable", _robocasa),
 ]
 
 

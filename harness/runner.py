@@ -35,6 +35,7 @@ class RunOptions:
     results_dir: Path = DEFAULT_RESULTS
     argv: tuple[str, ...] = ()
     quiet: bool = False
+    skip_unavailable: bool = False  # drop tasks this machine cannot run (say which) instead of refusing
 
 
 @dataclass
@@ -77,6 +78,17 @@ def plan(opts: RunOptions) -> Plan:
     spec = load_suite(suite_path(opts.suite))
     resolved = resolve(spec, opts.profile)
     resolved = dataclasses.replace(resolved, tasks=expand_task_groups(resolved.tasks))
+    missing = {t: TASKS.get(t).unavailable_reason() for t in resolved.tasks}
+    missing = {t: why for t, why in missing.items() if why}
+    if missing and not opts.skip_unavailable:
+        raise IncompatibleError("these tasks cannot run on this machine:\n  - " + "\n  - ".join(
+            f"{t}: {why}" for t, why in missing.items()) + "\nrun with --skip-unavailable to go on without them")
+    if missing:
+        print(f"skipping {len(missing)} task(s) this machine cannot run: {', '.join(missing)}", file=sys.stderr)
+        kept = tuple(t for t in resolved.tasks if t not in missing)
+        if not kept:
+            raise IncompatibleError("no task of the suite can run on this machine")
+        resolved = dataclasses.replace(resolved, tasks=kept)
     methods = {m.method: METHODS.get(m.method) for m in resolved.methods}
     tasks = {}
     for name in resolved.tasks:

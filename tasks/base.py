@@ -51,6 +51,11 @@ class Task:
     # Bump when a change to the adapter changes episode outcomes: it is part of every unit id.
     version: ClassVar[int] = 1
 
+    @classmethod
+    def unavailable_reason(cls) -> str | None:
+        """What this machine lacks to run the task (checked before any work starts), or None."""
+        return None
+
     def __init__(self, options: TaskOptions = TaskOptions()) -> None:
         if options.regime not in self.regimes:
             raise ConfigError(f"task {self.name!r} does not support regime {options.regime!r}; "

@@ -151,3 +151,18 @@ def test_doctor_reports_a_broken_simulator_with_its_fix(tmp_path):
     assert any(ln.startswith("[ok  ] mujoco-render") for ln in lines)
     i = next(i for i, ln in enumerate(lines) if ln.startswith("[FAIL] maniskill "))
     assert "fix:" in lines[i + 1] and "mesa-vulkan-drivers" in proc.stdout
+
+
+def test_robocasa_tasks_say_what_is_missing_and_can_be_skipped(capsys, tmp_path):
+    p = suite_file(tmp_path, """
+        name: s
+        version: 1
+        tasks: [robocasa/OpenDrawer, robosuite/Lift]
+        methods: [random]
+        episodes: 1
+    """)
+    code, _, err = run_cli(capsys, "run", "--suite", p, "--out", str(tmp_path / "r"))
+    assert code == 2 and "robocasa/OpenDrawer" in err and "download_kitchen_assets" in err
+    assert "--skip-unavailable" in err and not (tmp_path / "r").exists()
+    code, out, err = run_cli(capsys, "run", "--suite", p, "--out", str(tmp_path / "r"), "--skip-unavailable")
+    assert code == 0 and "skipping 1 task(s)" in err and "robosuite/Lift" in out

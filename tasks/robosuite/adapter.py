@@ -15,6 +15,8 @@ from tasks.sim_env import configure_rendering, mujoco_failure
 # Geoms whose names start with these belong to the robot (arm, gripper, mount): robosuite's own
 # 'robot_only' segmentation is silently treated as 'element', so the mask is built from names.
 ROBOT_GEOM_PREFIXES = ("robot0_", "gripper0_", "mount0_", "fixed_mount0_")
+# Proprio: joint positions (7 on Panda, 6 on UR5e, ...), end-effector position and quaternion, fingers.
+PROPRIO_KEYS = ("robot0_joint_pos", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 
 
 # robosuite's arena materials by role, for ood-env recolouring (mat_rgba tints their textures).
@@ -70,12 +72,16 @@ class RobosuiteTask(Task):
             name=self.name, simulator=self.simulator, robot=self.robot, instruction=self.instruction,
             horizon=self.horizon, control=self.control, action_dim=int(low.shape[0]),
             action_low=np.asarray(low, np.float32), action_high=np.asarray(high, np.float32),
-            control_dt=1.0 / self.control_freq, proprio_dim=16, image_size=(h, w))
+            control_dt=1.0 / self.control_freq, proprio_dim=self._proprio_dim(), image_size=(h, w))
         model = self.env.sim.model
         self._light_diffuse = np.array(model._model.light_diffuse)
         self._robot_geoms = np.array(
             [i for i in range(model.ngeom)
              if (model.geom_id2name(i) or "").startswith(ROBOT_GEOM_PREFIXES)], dtype=np.int64)
+
+    def _proprio_dim(self) -> int:
+        obs = self.env._get_observations(force_update=True)
+        return int(sum(np.asarray(obs[k]).size for k in PROPRIO_KEYS))
 
     def _place_camera(self) -> None:
         if self.camera_pose is None:
@@ -155,8 +161,7 @@ class RobosuiteTask(Task):
                           cam2world=np.asarray(cu.get_camera_extrinsic_matrix(self.env.sim, self.camera)))
 
     def _observation(self, obs: dict) -> Observation:
-        proprio = np.concatenate([obs["robot0_joint_pos"], obs["robot0_eef_pos"], obs["robot0_eef_quat"],
-                                  obs["robot0_gripper_qpos"]]).astype(np.float32)
+        proprio = np.concatenate([np.asarray(obs[k]).reshape(-1) for k in PROPRIO_KEYS]).astype(np.float32)
         fields: dict = {}
         if self.options.render:
             c = self.camera

@@ -129,3 +129,23 @@ class LiftBread(PickPlaceBread):
         env = self.env
         z = env.sim.data.body_xpos[env.obj_body_id[self.object_type.capitalize()]][2]
         return bool(z > self._start_z + 0.1)
+
+
+def with_robot(base: type, robosuite_robot: str, key: str) -> type:
+    """The same task on another arm: `robosuite/Lift@xarm7` runs Lift with robosuite's XArm7."""
+    return type(base.__name__ + robosuite_robot, (base,), {
+        "name": f"{base.name}@{key}", "robot": key, "robosuite_robot": robosuite_robot,
+        "horizon": int(base.horizon * 1.5),  # other arms track OSC targets more slowly than the Panda
+        "__doc__": f"{base.name} on robosuite's {robosuite_robot}.", "__module__": __name__})
+
+
+# Embodiments beyond the Panda: Sawyer as the second pretraining arm; XArm7 (the paper's xArm7) and
+# Kinova3 (in the YAM role) as arms unseen in pretraining. Three tasks each, same scripted expert.
+# (The bin tasks are out of the Sawyer's comfortable reach in this scene: its expert fails them.)
+EMBODIMENT_ROBOTS = {"sawyer": "Sawyer", "xarm7": "XArm7", "kinova3": "Kinova3"}
+EMBODIMENT_TASKS = {"sawyer": (Lift, Stack, StackSwap), "xarm7": (Lift, Stack, PickPlaceBread),
+                    "kinova3": (Lift, Stack, PickPlaceBread)}
+for _key, _rs in EMBODIMENT_ROBOTS.items():
+    for _base in EMBODIMENT_TASKS[_key]:
+        _cls = with_robot(_base, _rs, _key)
+        globals()[_cls.__name__] = _cls
