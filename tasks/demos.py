@@ -25,13 +25,13 @@ import numpy as np
 
 from harness.api import CameraSpec
 from harness.errors import HarnessError
+from tasks.importers import PAPER_FRAMES, LeRobotV3, downsample_indices  # noqa: F401  (re-exported)
 from tasks.pointmaps import depth_to_xyz
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
-PAPER_FRAMES = 49
 
 
 @dataclass(frozen=True)
@@ -177,42 +177,16 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def downsample_indices(length: int, frames: int = PAPER_FRAMES) -> np.ndarray:
-    """`frames` indices spread uniformly over an episode, first and last included."""
-    return np.round(np.linspace(0, length - 1, frames)).astype(int)
-
-
 def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES) -> dict:
-    """One episode: rgb (T,H,W,3), state, action, depth, xyz, robot_mask, cameras; downsampled to
+    """One recorded episode: the LeRobot part (rgb, state, action) through the v3 reader, plus the
+    lossless geometry (depth, robot mask, cameras) and the XYZ rebuilt from it; downsampled to
     `frames` (the paper's 49) unless frames is None."""
-    import cv2
-    import pandas as pd
-
-    root = Path(root)
-    info = json.loads((root / "meta" / "info.json").read_text())
-    eps = pd.read_parquet(root / EPISODES_PATH)
-    row = eps[eps["episode_index"] == episode]
-    if row.empty:
-        raise HarnessError(f"{root}: no episode {episode} (it has {len(eps)})")
-    row = row.iloc[0]
-    data = pd.read_parquet(root / info["data_path"].format(chunk_index=0, file_index=0))
-    d = data[data["episode_index"] == episode].sort_values("frame_index")
-    key = next(k for k, f in info["features"].items() if f["dtype"] == "video")
-    cap = cv2.VideoCapture(str(root / info["video_path"].format(video_key=key, chunk_index=0, file_index=0)))
-    cap.set(cv2.CAP_PROP_POS_FRAMES, int(row["dataset_from_index"]))
-    rgb = []
-    for _ in range(int(row["length"])):
-        ok, frame = cap.read()
-        if not ok:
-            raise HarnessError(f"{root}: video ends before episode {episode}'s frames do")
-        rgb.append(frame[..., ::-1])
-    cap.release()
-    geo = np.load(root / info["pointaction"]["geometry_path"].format(episode_index=episode))
-    length = int(row["length"])
-    sel = np.arange(length) if frames is None else downsample_indices(length, frames)
-    xyz = np.stack([depth_to_xyz(geo["depth"][i], CameraSpec(geo["intrinsics"][i], geo["cam2world"][i]))
-                    for i in sel])
-    return {"rgb": np.stack(rgb)[sel], "state": np.array(d["observation.state"].tolist(), np.float32)[sel],
-            "action": np.array(d["action"].tolist(), np.float32)[sel], "depth": geo["depth"][sel],
-            "xyz": xyz, "robot_mask": geo["robot_mask"][sel], "intrinsics": geo["intrinsics"][sel],
-            "cam2world": geo["cam2world"][sel], "indices": sel, "instruction": row["tasks"][0]}
+    ds = LeRobotV3(root)
+    out = ds.episode(episode, frames=frames)
+    geo = np.load(Path(root) / ds.info["pointaction"]["geometry_path"].format(episode_index=episode))
+    sel = out["indices"]
+    out.update(depth=geo["depth"][sel], robot_mask=geo["robot_mask"][sel], intrinsics=geo["intrinsics"][sel],
+               cam2world=geo["cam2world"][sel])
+    out["xyz"] = np.stack([depth_to_xyz(geo["depth"][i], CameraSpec(geo["intrinsics"][i], geo["cam2world"][i]))
+                           for i in sel])
+    return out

@@ -85,3 +85,36 @@ def test_refuses_to_overwrite(dataset):
     name, root, _ = dataset
     with pytest.raises(HarnessError, match="already holds a dataset"):
         record_demos(DemoConfig(task=name, n=1), root)
+
+
+def test_robomimic_reader_reads_the_documented_layout(dataset, tmp_path):
+    """A robomimic-layout HDF5 written from a recorded episode reads back through the importer."""
+    import h5py
+
+    from tasks.importers import read_robomimic
+
+    name, root, _ = dataset
+    ep = read_episode(root, 0, frames=None)
+    path = tmp_path / "demo.hdf5"
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": name, "env_kwargs": {}})
+        g = data.create_group("demo_0")
+        g.create_dataset("actions", data=ep["action"])
+        obs = g.create_group("obs")
+        obs.create_dataset("agentview_image", data=ep["rgb"])
+        obs.create_dataset("agentview_depth", data=ep["depth"][..., None])
+        obs.create_dataset("robot0_joint_pos", data=ep["state"][:, :7])
+    eps = read_robomimic(path)
+    assert len(eps) == 1 and eps[0]["rgb"].shape[0] == 49 and eps[0]["env_name"] == name
+    assert np.array_equal(eps[0]["rgb"], ep["rgb"][downsample_indices(len(ep["rgb"]))])
+
+
+def test_lerobot_reader_refuses_other_versions(tmp_path):
+    from harness.errors import HarnessError
+    from tasks.importers import LeRobotV3
+
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(json.dumps({"codebase_version": "v2.1"}))
+    with pytest.raises(HarnessError, match="v2.1"):
+        LeRobotV3(tmp_path)

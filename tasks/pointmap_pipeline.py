@@ -1,0 +1,92 @@
+"""From depth and cameras to the pointmaps the 4D model learns: XYZ in the first camera's frame,
+normalised as in 4DNeX, and a filter that rejects clips whose camera parameters are corrupt."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.api import CameraSpec
+from tasks.pointmaps import depth_to_xyz
+
+
+@dataclass(frozen=True)
+class XYZNorm:
+    """The 4DNeX normalisation of one clip: x_norm = (x - centre) / scale, each axis clipped first."""
+
+    low: np.ndarray  # (3,) per-axis 2nd percentile
+    high: np.ndarray  # (3,) per-axis 98th percentile
+    centre: np.ndarray  # (3,)
+    scale: float  # the largest half-range: one isotropic scale, so shapes are not distorted
+
+    def apply(self, xyz: np.ndarray) -> np.ndarray:
+        return ((np.clip(xyz, self.low, self.high) - self.centre) / self.scale).astype(np.float32)
+
+    def invert(self, xyz_norm: np.ndarray) -> np.ndarray:
+        return (xyz_norm * self.scale + self.centre).astype(np.float32)
+
+
+def camera_problems(camera: CameraSpec, tol: float = 1e-3) -> list[str]:
+    """Why a camera's parameters are corrupt (empty when they are fine)."""
+    k, m = np.asarray(camera.intrinsics, float), np.asarray(camera.cam2world, float)
+    out = []
+    if k.shape != (3, 3) or m.shape != (4, 4):
+        return [f"bad shapes: intrinsics {k.shape}, cam2world {m.shape}"]
+    if not (np.isfinite(k).all() and np.isfinite(m).all()):
+        return ["non-finite camera parameters"]
+    if k[0, 0] <= 0 or k[1, 1] <= 0:
+        out.append("non-positive focal length")
+    r = m[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > tol or abs(np.linalg.det(r) - 1) > tol:
+        out.append("rotation is not orthonormal")
+    return out
+
+
+def to_first_camera(depth: np.ndarray, cameras: list[CameraSpec]) -> np.ndarray:
+    """(T, H, W) depth + per-frame cameras -> (T, H, W, 3) XYZ in frame 0's camera coordinates."""
+    world2cam0 = cameras[0].world2cam
+    out = []
+    for d, cam in zip(depth, cameras):
+        w = depth_to_xyz(d, cam)
+        out.append(w @ world2cam0[:3, :3].T + world2cam0[:3, 3])
+    return np.stack(out).astype(np.float32)
+
+
+def fit_4dnex(xyz: np.ndarray, lo_pct: float = 2.0, hi_pct: float = 98.0) -> XYZNorm:
+    """Per-axis percentile clip, centre = (min + max) / 2, scale = the largest half-range -> [-1, 1]."""
+    pts = xyz.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(1)]
+    if not len(pts):
+        raise ValueError("no finite points to normalise")
+    low, high = np.percentile(pts, lo_pct, axis=0), np.percentile(pts, hi_pct, axis=0)
+    centre = (low + high) / 2
+    scale = float(max((high - low).max() / 2, 1e-6))
+    return XYZNorm(low, high, centre, scale)
+
+
+@dataclass
+class FilterReport:
+    kept: int = 0
+    rejected: Counter = None
+
+    def __post_init__(self):
+        self.rejected = self.rejected or Counter()
+
+    def __str__(self) -> str:
+        why = ", ".join(f"{n} {r}" for r, n in self.rejected.most_common()) or "none"
+        return f"kept {self.kept} clips, rejected {sum(self.rejected.values())} ({why})"
+
+
+def filter_clips(clips: list[list[CameraSpec]]) -> tuple[list[int], FilterReport]:
+    """Indices of the clips whose every camera is sound, and a count of what was rejected and why."""
+    report, keep = FilterReport(), []
+    for i, cams in enumerate(clips):
+        problems = sorted({p for c in cams for p in camera_problems(c)})
+        if problems:
+            report.rejected.update(problems[:1])  # one reason per clip: the counts add up to the clips
+        else:
+            keep.append(i)
+            report.kept += 1
+    return keep, report
