@@ -141,6 +141,8 @@ class Method:
         raise NotImplementedError(f"method {self.name!r} does not train")
 
     def policy(self, task: TaskSpec, seed: int) -> Policy:
+        """A fresh Policy for one episode. `seed` is the episode's seed: a stochastic policy draws from
+        it (never from shared state); a privileged expert may rebuild the episode's initial state."""
         raise NotImplementedError(f"method {self.name!r} has no policy capability")
 
     def world_model(self) -> WorldModel:

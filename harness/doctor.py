@@ -59,7 +59,6 @@ def _timed_task(cls_path: str, render: bool) -> str:
     task = cls(TaskOptions(render=render, image_size=(64, 64)))
     build = time.perf_counter() - t
     task.reset(0)
-    import numpy as np
 
     t = time.perf_counter()
     for _ in range(10):

@@ -38,7 +38,7 @@ def _attempt(unit: EvalUnit, state) -> Outcome:
 class LocalExecutor:
     """In process, one unit at a time; simulators stay open across units."""
 
-    def __init__(self, workers: int = 1) -> None:
+    def __init__(self) -> None:
         from harness.episode import WorkerState
 
         self.state = WorkerState()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from harness import provenance
 from harness.catalog import METHODS, SUITES, TASK_GROUPS, TASKS
-from harness.errors import ConfigError, HarnessError, IncompatibleError, SimulatorUnavailable
+from harness.errors import ConfigError, IncompatibleError, SimulatorUnavailable
 from harness.executors import make_executor
 from harness.progress import Progress
 from harness.store import RunStore
@@ -193,5 +193,3 @@ class _Null:
     def isatty(self):
         return False
 
-
-__all__ = ["RunOptions", "Plan", "RunSummary", "plan", "run", "HarnessError"]

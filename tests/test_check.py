@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from harness.check import compare_runs, reference_for, update_reference
+from harness.check import compare_runs, reference_for
 from harness.cli import main
 from harness.errors import HarnessError
 from harness.store import RunStore

@@ -5,7 +5,7 @@ from __future__ import annotations
 from harness.results import ResultSet
 from harness.tables.base import Num, Rendered, Skipped, Table, booktabs, mark_best, md_table, source_note, \
     table_env, tex_escape
-from harness.tables.query import Column, columns, regime_average, select
+from harness.tables.query import columns, regime_average, select
 
 # Paper rows, in order; a rule separates the modality block from the point-source block.
 VARIANTS = [("rgb", "RGB Only"), ("rgb+xyz-robot", "RGB + XYZ (Robot Only)"), None,

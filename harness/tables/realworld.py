@@ -5,7 +5,7 @@ from __future__ import annotations
 from harness.results import ResultSet
 from harness.tables.base import Num, Rendered, Skipped, Table, column_label, mark_best, md_table, \
     source_note, table_env
-from harness.tables.query import Column, cell_value, columns, select, short_task
+from harness.tables.query import cell_value, columns, select, short_task
 
 PAPER_ORDER = ["gr00t-n1.7", "gr00t-n1.5", "pi0.5", "pi0", "pointaction"]
 ARM_NAMES = {"real-xarm7": "xArm7", "real-yam": "YAM", "replay-xarm7": "xArm7 (replay)",
