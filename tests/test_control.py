@@ -1,0 +1,35 @@
+"""The ee_pose convention: an expert's episode, expressed as ee_pose chunk steps and replayed from
+the same seed through each simulator's controller, succeeds again."""
+
+import numpy as np
+import pytest
+
+from tasks.base import TaskOptions
+from tasks.control import EE_CONTROL, EEPoseTask, expert_ee_chunk, replay_chunk
+
+SEEDS = [100000, 100001, 100002]
+
+
+@pytest.mark.parametrize("name", ["maniskill/PickCube", "robosuite/Lift", "robosuite/Stack"])
+def test_replaying_an_experts_ee_chunk_reproduces_its_success(name):
+    from harness.catalog import TASKS
+
+    cls = TASKS.get(name)
+    recorder, player = cls(TaskOptions()), EEPoseTask(cls(TaskOptions()))
+    assert player.spec.control == EE_CONTROL and player.spec.action_dim == 7
+    for seed in SEEDS:
+        chunk, ok = expert_ee_chunk(recorder, seed)
+        assert ok, f"the expert itself failed on seed {seed}"
+        assert chunk.shape[1] == 7 and len(chunk) <= player.spec.horizon
+        assert replay_chunk(player, seed, chunk), f"{name} seed {seed}: the replayed ee_pose chunk failed"
+
+
+def test_chunk_rows_are_world_frame_poses():
+    from harness.catalog import TASKS
+
+    task = TASKS.get("robosuite/Lift")(TaskOptions())
+    chunk, _ = expert_ee_chunk(task, SEEDS[0])
+    cube = task.reset(SEEDS[0]).privileged["cube_pos"]
+    # at some chunk step the gripper target is at the cube (the grasp), within 2 cm
+    assert np.linalg.norm(chunk[:, :3] - cube, axis=1).min() < 0.02
+    assert set(np.unique(np.sign(chunk[:, 6]))) <= {-1.0, 1.0}
