@@ -70,6 +70,9 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     task = cls(TaskOptions(render=True, image_size=cfg.image_size, regime=regime))
     spec = task.spec
     expert_cls = import_target(cls.expert, f"expert of {cfg.task!r}")
+    from tasks.control import _converter
+
+    to_ee = _converter(task)  # each native action also in the cross-simulator ee_pose convention
     key = _video_key(task)
     h, w = cfg.image_size
     fps = int(round(1 / spec.control_dt))
@@ -86,11 +89,12 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
             obs = task.reset(seed)
             policy = expert_cls(cls, spec, seed, **cls.expert_args)
             policy.reset(obs)
-            ep_obs, ep_act, success = [obs], [], False
+            ep_obs, ep_act, ep_ee, success = [obs], [], [], False
             while len(ep_act) < spec.horizon and not success:
                 for a in policy.act(obs).actions:
                     r = task.step(a)
                     ep_act.append(np.asarray(a, np.float32))
+                    ep_ee.append(to_ee.from_native(np.asarray(a, np.float32), r.obs))
                     obs, success = r.obs, r.success
                     if success or len(ep_act) >= spec.horizon:
                         break
@@ -103,9 +107,10 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
             ep_obs = ep_obs[:len(ep_act)]  # one observation per action: the frame the action was chosen on
             idx = len(episodes)
             start = sum(e["length"] for e in episodes)
-            for i, (o, a) in enumerate(zip(ep_obs, ep_act)):
+            for i, (o, a, ee) in enumerate(zip(ep_obs, ep_act, ep_ee)):
                 video.write(o.rgb[..., ::-1])
                 frames.append({"observation.state": o.proprio.tolist(), "action": a.tolist(),
+                               "action.ee_pose": ee.tolist(),
                                "timestamp": i / fps, "frame_index": i, "episode_index": idx,
                                "index": start + i, "task_index": 0})
             np.savez_compressed(
@@ -155,6 +160,9 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
                            "video.channels": 3, "has_audio": False}},
             "observation.state": {"dtype": "float32", "shape": [spec.proprio_dim], "names": None},
             "action": {"dtype": "float32", "shape": [spec.action_dim], "names": None},
+            # The same actions as world-frame end-effector targets + gripper (tasks/control.py).
+            "action.ee_pose": {"dtype": "float32", "shape": [7],
+                               "names": ["x", "y", "z", "rx", "ry", "rz", "gripper"]},
             "timestamp": {"dtype": "float32", "shape": [1], "names": None},
             "frame_index": {"dtype": "int64", "shape": [1], "names": None},
             "episode_index": {"dtype": "int64", "shape": [1], "names": None},
@@ -163,7 +171,9 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
         },
         # Not LeRobot features: this harness's lossless geometry, and how to read it.
         "pointaction": {
-            "task": cfg.task, "simulator": cls.simulator, "control": spec.control, "regime": regime,
+            "task": cfg.task, "simulator": cls.simulator, "control": spec.control,
+            "ee_control": "ee_pose: world-frame target [x y z rx ry rz] + gripper (-1 open, +1 closed)",
+            "regime": regime,
             "seeds": [e["seed"] for e in episodes], "failed_seeds": [f["seed"] for f in failures],
             "geometry_path": "geometry/episode_{episode_index:06d}.npz",
             "geometry": {"depth": "float32 (T, H, W) metres along the optical axis, 0 = no return",

@@ -13,7 +13,7 @@ V3_INFO_KEYS = {"codebase_version", "robot_type", "total_episodes", "total_frame
                 "data_files_size_in_mb", "video_files_size_in_mb", "fps", "splits", "data_path", "video_path",
                 "features"}
 V3_FRAME_COLUMNS = {"observation.state", "action", "timestamp", "frame_index", "episode_index", "index",
-                    "task_index"}
+                    "task_index", "action.ee_pose"}
 V3_EPISODE_COLUMNS = {"episode_index", "tasks", "length", "data/chunk_index", "data/file_index",
                       "dataset_from_index", "dataset_to_index", "meta/episodes/chunk_index",
                       "meta/episodes/file_index"}
@@ -47,7 +47,7 @@ def test_layout_follows_lerobot_v3(dataset):
     cap = cv2.VideoCapture(str(video))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(data)
     cap.release()
-    for feat in ("observation.state", "action"):
+    for feat in ("observation.state", "action", "action.ee_pose"):
         width = info["features"][feat]["shape"][0]
         assert {len(x) for x in data[feat]} == {width}
     stats = json.loads((root / "meta" / "stats.json").read_text())
