@@ -1,0 +1,110 @@
+"""PointAction's point-to-action decoder on tiny configs: shapes, learning, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from methods.common.fps import farthest_point_sample
+from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, augment_points, dataset_from_demos,
+                                         load_decoder, sample_actions, save_decoder, schedulers, training_loss)
+
+
+def synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4), seed=0):
+    """Points that move along a line; the action at each step is where the points' centre goes."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-0.3, 0.3, (n, 1, 1, 3))
+    vel = rng.uniform(-0.01, 0.01, (n, 1, 1, 3))
+    t = np.arange(cfg.chunk)[None, :, None, None]
+    cloud = rng.normal(0, 0.02, (n, 1, cfg.n_points, 3))
+    points = (start + vel * t + cloud).astype(np.float32)
+    actions = np.concatenate([points.mean(2), np.zeros((n, cfg.chunk, cfg.action_dim - 3))], -1).astype(np.float32)
+    state = rng.normal(size=(n, cfg.state_dim)).astype(np.float32)
+    return cfg, {"points": points, "actions": actions, "state": state}
+
+
+def test_shapes_and_paper_size():
+    cfg, data = synthetic(n=2)
+    model = PointActionDecoder(cfg)
+    noisy = torch.randn(2, cfg.chunk, cfg.action_dim)
+    out = model(noisy, torch.tensor([3, 50]), torch.as_tensor(data["points"]), torch.as_tensor(data["state"]))
+    assert out.shape == (2, cfg.chunk, cfg.action_dim)
+    paper = PointActionDecoder(DecoderConfig.preset("paper"))
+    n = sum(p.numel() for p in paper.parameters())
+    assert len(paper.blocks) == 6 and paper.cfg.hidden == 256 and paper.cfg.n_points == 512
+    assert 3e6 < n < 1e7  # six blocks of width 256
+
+
+def test_augmentation_keeps_shapes_and_moves_points():
+    cfg, data = synthetic(n=2)
+    p = torch.as_tensor(data["points"])
+    q = augment_points(p, cfg, torch.Generator().manual_seed(0))
+    assert q.shape == p.shape and not torch.equal(p, q)
+
+
+def test_training_lowers_the_loss_and_sampling_follows_the_points():
+    torch.manual_seed(0)
+    # 16 episodes x 49 frames x 24 points: the per-point MLP dominates CPU time, so keep it small.
+    cfg, data = synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=24))
+    model = PointActionDecoder(cfg)
+    model.fit_normalisation(data["actions"], data["state"], data["points"])
+    ddpm, ddim = schedulers(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=cfg.weight_decay)
+    batch = {k: torch.as_tensor(v) for k, v in data.items()}
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(120):
+        loss = training_loss(model, ddpm, batch, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
+    pred = sample_actions(model, ddim, batch["points"][:4], batch["state"][:4], torch.Generator().manual_seed(1))
+    assert pred.shape == (4, cfg.chunk, cfg.action_dim)
+    err = (pred[..., :3] - batch["actions"][:4, :, :3]).abs().mean().item()
+    spread = batch["actions"][..., :3].std().item()
+    assert err < spread, f"decoded positions off by {err:.3f} m against a spread of {spread:.3f} m"
+
+
+def test_save_load_round_trip_is_bit_exact(tmp_path):
+    cfg, data = synthetic(n=2)
+    model = PointActionDecoder(cfg)
+    model.fit_normalisation(data["actions"], data["state"], data["points"])
+    save_decoder(model, tmp_path / "ckpt")
+    again = load_decoder(tmp_path / "ckpt")
+    for (k, a), (_, b) in zip(model.state_dict().items(), again.state_dict().items()):
+        assert torch.equal(a, b), k
+    assert not list(tmp_path.glob("**/*.pt")) and not list(tmp_path.glob("**/*.pkl"))
+
+
+def test_loading_a_mismatched_checkpoint_says_what_differs(tmp_path):
+    import json
+
+    cfg, _ = synthetic(n=1)
+    save_decoder(PointActionDecoder(cfg), tmp_path / "ckpt")
+    conf = json.loads((tmp_path / "ckpt" / "decoder_config.json").read_text())
+    conf["hidden"] = 32
+    (tmp_path / "ckpt" / "decoder_config.json").write_text(json.dumps(conf))
+    with pytest.raises(ValueError, match="checkpoint does not match its config: .*pos"):
+        load_decoder(tmp_path / "ckpt")
+
+
+def test_fps_spreads_points():
+    rng = np.random.default_rng(0)
+    cloud = np.concatenate([rng.normal(0, 0.01, (1000, 3)), [[1.0, 0, 0]]]).astype(np.float32)
+    s = farthest_point_sample(cloud, 8)
+    assert s.shape == (8, 3) and np.isclose(s[:, 0].max(), 1.0)  # the outlier is always picked
+    assert farthest_point_sample(cloud[:3], 8).shape == (8, 3)
+    assert farthest_point_sample(np.zeros((0, 3)), 4).shape == (4, 3)
+
+
+def test_dataset_from_recorded_demos(tmp_path):
+    from tasks.demos import DemoConfig, record_demos
+
+    record_demos(DemoConfig(task="robosuite/Lift", n=2), tmp_path / "demos", progress=lambda m: None)
+    cfg = DecoderConfig.preset("tiny")
+    data = dataset_from_demos(tmp_path / "demos", cfg.n_points)
+    assert data["points"].shape == (2, 49, cfg.n_points, 3) and data["actions"].shape == (2, 49, 7)
+    assert data["state"].shape == (2, 16)
+    # ground-truth robot points: mostly the arm above the table (the rest is its pedestal)
+    assert (data["points"][..., 2] > 0.8).mean() > 0.5 and np.isfinite(data["points"]).all()
