@@ -91,7 +91,8 @@ class RobosuiteEE:
                      native[-1]].astype(np.float32)
 
 
-def _converter(task):
+def ee_converter(task):
+    """The ee_pose <-> native-action converter of a task's simulator."""
     return {"maniskill": ManiSkillEE, "robosuite": RobosuiteEE}[task.simulator](task)
 
 
@@ -105,7 +106,7 @@ class EEPoseTask:
 
     def __init__(self, inner: Task, options: EEOptions = EEOptions()) -> None:
         self.inner, self.k = inner, options.steps_per_chunk_step
-        self.conv = _converter(inner)
+        self.conv = ee_converter(inner)
         s = inner.spec
         inf = np.full(7, np.inf, np.float32)
         self.spec = TaskSpec(name=s.name, simulator=s.simulator, robot=s.robot, instruction=s.instruction,
@@ -135,7 +136,7 @@ def expert_ee_chunk(inner: Task, seed: int, k: int = STEPS_PER_CHUNK_STEP) -> tu
     from harness.registry import import_target
 
     cls = type(inner)
-    conv = _converter(inner)
+    conv = ee_converter(inner)
     obs = inner.reset(seed)
     policy = import_target(cls.expert, "expert")(cls, inner.spec, seed, **cls.expert_args)
     policy.reset(obs)

@@ -70,9 +70,9 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     task = cls(TaskOptions(render=True, image_size=cfg.image_size, regime=regime))
     spec = task.spec
     expert_cls = import_target(cls.expert, f"expert of {cfg.task!r}")
-    from tasks.control import _converter
+    from tasks.control import ee_converter
 
-    to_ee = _converter(task)  # each native action also in the cross-simulator ee_pose convention
+    to_ee = ee_converter(task)  # each native action also in the cross-simulator ee_pose convention
     key = _video_key(task)
     h, w = cfg.image_size
     fps = int(round(1 / spec.control_dt))
