@@ -43,7 +43,6 @@ def test_learned_segmenter_learns_the_robot_mask(frames, tmp_path):
     losses = seg.fit(rgb, masks, steps=150)
     assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
     after = mask_iou(seg.segment(test_rgb), test_masks)
-
     assert after > 0.6 and after > before + 0.2, f"held-out IoU {before:.2f} -> {after:.2f}"
     seg.save(tmp_path / "seg")
     again = LearnedSegmenter.load(tmp_path / "seg")
