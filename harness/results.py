@@ -21,7 +21,7 @@ RUNS_DIR = Path("results/runs")
 CELLS = "cells.jsonl"
 CELL_COLUMNS = {"source": str, "method": str, "metric": str, "value": object, "aggregate": bool}
 OPTIONAL = ("variant", "task", "regime", "n", "successes", "ref", "label", "note", "run_id", "suite",
-            "suite_version", "profile", "ci_low", "ci_high")
+            "suite_version", "profile", "ci_low", "ci_high", "mean_steps")
 KEY = ("method", "variant", "task", "regime", "metric")
 
 
@@ -85,7 +85,8 @@ def cells_from_runs(run_dirs: list[Path]):
         n, k = len(g), int(g["success"].sum())
         lo, hi = wilson_interval(k, n)
         rows.append({**base, "source": "run", "metric": "success_rate", "value": k / n, "n": n,
-                     "successes": k, "aggregate": False, "ci_low": lo, "ci_high": hi})
+                     "successes": k, "aggregate": False, "ci_low": lo, "ci_high": hi,
+                     "mean_steps": float(g["steps"].mean())})
         for col in [c for c in g.columns if c.startswith("metrics.")]:
             vals = g[col].dropna()
             if len(vals):
