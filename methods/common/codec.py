@@ -1,0 +1,145 @@
+"""Latent codecs for videos (RGB, or XYZ pointmaps shown as 3-channel videos in [-1, 1]).
+
+Both follow the Wan VAE's frame arithmetic: T = 1 + k * s_t frames -> 1 + k latent frames (the
+first frame is encoded on its own, causally), spatial size divided by s_s.
+- `WanVAECodec` wraps diffusers' `AutoencoderKLWan`, so a real Wan 2.1 / LVP VAE loads into it
+  (`from_pretrained`); tests build it from a tiny random config.
+- `LightCodec` is a small 3D-conv autoencoder that trains in minutes on CPU, for the CPU profiles.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Protocol
+
+import torch
+from torch import nn
+
+
+class LatentCodec(Protocol):
+    latent_channels: int
+    temporal_factor: int
+    spatial_factor: int
+
+    def encode(self, video: torch.Tensor) -> torch.Tensor:
+        """(B, 3, T, H, W) in [-1, 1] -> (B, C, 1 + (T - 1) / s_t, H / s_s, W / s_s)."""
+        ...
+
+    def decode(self, latents: torch.Tensor) -> torch.Tensor: ...
+
+
+def check_frames(t: int, s_t: int) -> None:
+    if (t - 1) % s_t:
+        raise ValueError(f"{t} frames: the codec needs 1 + k * {s_t} frames (e.g. {1 + s_t * ((t - 1) // s_t)})")
+
+
+class WanVAECodec(nn.Module):
+    """diffusers' Wan VAE, frozen; latents normalised by the VAE's own per-channel statistics."""
+
+    def __init__(self, vae) -> None:
+        super().__init__()
+        self.vae = vae.eval().requires_grad_(False)
+        cfg = vae.config
+        self.latent_channels = int(cfg.z_dim)
+        self.temporal_factor = 2 ** sum(bool(x) for x in cfg.temperal_downsample)
+        self.spatial_factor = 2 ** (len(cfg.dim_mult) - 1)
+        self.register_buffer("mean", torch.tensor(cfg.latents_mean[: self.latent_channels]).view(1, -1, 1, 1, 1))
+        self.register_buffer("std", torch.tensor(cfg.latents_std[: self.latent_channels]).view(1, -1, 1, 1, 1))
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path, subfolder: str | None = "vae") -> "WanVAECodec":
+        from diffusers import AutoencoderKLWan
+
+        return cls(AutoencoderKLWan.from_pretrained(str(path), subfolder=subfolder))
+
+    @classmethod
+    def tiny(cls, z_dim: int = 4) -> "WanVAECodec":
+        """A random-initialised Wan VAE of about 2.5 M parameters (tests and code-path checks only)."""
+        from diffusers import AutoencoderKLWan
+
+        return cls(AutoencoderKLWan(base_dim=32, z_dim=z_dim, dim_mult=[1, 2, 2], num_res_blocks=1,
+                                    temperal_downsample=[False, True],
+                                    latents_mean=[0.0] * z_dim, latents_std=[1.0] * z_dim))
+
+    @torch.no_grad()
+    def encode(self, video: torch.Tensor) -> torch.Tensor:
+        check_frames(video.shape[2], self.temporal_factor)
+        z = self.vae.encode(video).latent_dist.mode()
+        return (z - self.mean) / self.std
+
+    @torch.no_grad()
+    def decode(self, latents: torch.Tensor) -> torch.Tensor:
+        return self.vae.decode(latents * self.std + self.mean).sample.clamp(-1, 1)
+
+
+@dataclass(frozen=True)
+class LightCodecConfig:
+    channels: int = 32
+    latent_channels: int = 8
+    temporal_factor: int = 4
+    spatial_factor: int = 4  # a power of two: one stride-2 stage per factor of 2
+
+
+class LightCodec(nn.Module):
+    def __init__(self, cfg: LightCodecConfig = LightCodecConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.latent_channels, self.temporal_factor, self.spatial_factor = (
+            cfg.latent_channels, cfg.temporal_factor, cfg.spatial_factor)
+        stages = cfg.spatial_factor.bit_length() - 1
+        c = cfg.channels
+        enc = [nn.Conv3d(3, c, 3, padding=1), nn.SiLU()]
+        for _ in range(stages):
+            enc += [nn.Conv3d(c, c, (1, 4, 4), stride=(1, 2, 2), padding=(0, 1, 1)), nn.SiLU()]
+        # Time: the first frame repeated s_t - 1 times in front, then stride s_t (causal, like Wan).
+        enc += [nn.Conv3d(c, cfg.latent_channels, (cfg.temporal_factor, 1, 1), stride=(cfg.temporal_factor, 1, 1))]
+        self.enc = nn.Sequential(*enc)
+        dec = [nn.ConvTranspose3d(cfg.latent_channels, c, (cfg.temporal_factor, 1, 1),
+                                  stride=(cfg.temporal_factor, 1, 1)), nn.SiLU()]
+        for _ in range(stages):
+            dec += [nn.ConvTranspose3d(c, c, (1, 4, 4), stride=(1, 2, 2), padding=(0, 1, 1)), nn.SiLU()]
+        dec += [nn.Conv3d(c, 3, 3, padding=1)]
+        self.dec = nn.Sequential(*dec)
+
+    def encode(self, video: torch.Tensor) -> torch.Tensor:
+        s = self.cfg.temporal_factor
+        check_frames(video.shape[2], s)
+        pad = video[:, :, :1].expand(-1, -1, s - 1, -1, -1)
+        return self.enc(torch.cat([pad, video], dim=2))
+
+    def decode(self, latents: torch.Tensor) -> torch.Tensor:
+        out = self.dec(latents)
+        return torch.tanh(out[:, :, self.cfg.temporal_factor - 1:])
+
+    def fit(self, videos: torch.Tensor, steps: int = 200, lr: float = 2e-3, batch: int = 4, seed: int = 0) -> list[float]:
+        gen = torch.Generator().manual_seed(seed)
+        opt = torch.optim.AdamW(self.parameters(), lr=lr)
+        losses = []
+        for _ in range(steps):
+            idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
+            x = videos[idx]
+            loss = nn.functional.mse_loss(self.decode(self.encode(x)), x)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss))
+        return losses
+
+    def save(self, directory: Path) -> None:
+        from safetensors.torch import save_file
+
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(directory / "codec.safetensors"))
+        (directory / "codec_config.json").write_text(json.dumps(asdict(self.cfg), indent=2))
+
+    @classmethod
+    def load(cls, directory: Path) -> "LightCodec":
+        from safetensors.torch import load_file
+
+        directory = Path(directory)
+        codec = cls(LightCodecConfig(**json.loads((directory / "codec_config.json").read_text())))
+        codec.load_state_dict(load_file(str(directory / "codec.safetensors")))
+        return codec

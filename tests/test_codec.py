@@ -1,0 +1,52 @@
+"""Latent codecs: the Wan VAE code path on a tiny random config, and the light codec learning."""
+
+import numpy as np
+import pytest
+import torch
+
+from methods.common.codec import LightCodec, LightCodecConfig, WanVAECodec
+
+
+@pytest.fixture(scope="module")
+def videos():
+    """Four 9-frame 64x64 clips of an expert episode of robosuite/Lift, in [-1, 1]."""
+    from harness.catalog import TASKS
+    from harness.registry import import_target
+    from tasks.base import TaskOptions
+
+    cls = TASKS.get("robosuite/Lift")
+    task = cls(TaskOptions(render=True, image_size=(64, 64)))
+    obs = task.reset(3)
+    pol = import_target(cls.expert, "e")(cls, task.spec, 3, **cls.expert_args)
+    pol.reset(obs)
+    frames = []
+    for _ in range(36):
+        frames.append(obs.rgb)
+        obs = task.step(pol.act(obs).actions[0]).obs
+    task.close()
+    x = torch.as_tensor(np.stack(frames), dtype=torch.float32).permute(3, 0, 1, 2) / 127.5 - 1  # (3, 36, H, W)
+    return torch.stack([x[:, i:i + 9] for i in (0, 9, 18, 27)])
+
+
+def test_wan_vae_code_path_on_a_tiny_random_config(videos):
+    codec = WanVAECodec.tiny()
+    z = codec.encode(videos[:1])
+    assert z.shape == (1, 4, 5, 16, 16) and codec.temporal_factor == 2 and codec.spatial_factor == 4
+    assert codec.decode(z).shape == videos[:1].shape
+    assert not any(p.requires_grad for p in codec.parameters())  # frozen, as in the paper
+    with pytest.raises(ValueError, match="1 \\+ k \\* 2 frames"):
+        codec.encode(videos[:1, :, :8])
+
+
+def test_light_codec_shapes_learning_and_checkpoint(videos, tmp_path):
+    torch.manual_seed(0)
+    codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, temporal_factor=4, spatial_factor=4))
+    z = codec.encode(videos)
+    assert z.shape == (4, 8, 3, 16, 16)
+    assert codec.decode(z).shape == videos.shape
+    losses = codec.fit(videos, steps=60)
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
+    codec.save(tmp_path / "codec")
+    again = LightCodec.load(tmp_path / "codec")
+    with torch.no_grad():
+        assert torch.equal(again.encode(videos), codec.encode(videos))
