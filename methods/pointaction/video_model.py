@@ -1,0 +1,132 @@
+"""PointAction's joint RGB-XYZ video model on diffusers' `WanTransformer3DModel`.
+
+As the paper (and 4DNeX) describe it: RGB and XYZ latents are concatenated along the width; a
+learned modality embedding per half (zero-initialised) is added after patchify; both halves get the
+same RoPE positions (Wan's 3D RoPE computed for half the width, repeated), so matching RGB and XYZ
+tokens share positions. Training is flow matching (target v = eps - z) with a Diffusion-Forcing
+split: a history of latent frames with its own noise level (clean with probability 0.5) and a
+future whose loss is taken. Because the backbone is the Wan class itself, a real Wan 2.1 / LVP
+transformer loads into the same code (`from_pretrained`); tests use a tiny random config.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from torch import nn
+
+PRESETS = {
+    # About 1 M parameters: seconds per step on CPU.
+    "tiny": dict(heads=4, head_dim=32, layers=4, ffn_dim=256, text_dim=64, freq_dim=64),
+    "small": dict(heads=8, head_dim=32, layers=8, ffn_dim=1024, text_dim=128, freq_dim=128),
+    # Wan 2.1 14B's transformer (the LVP backbone); for a GPU cluster, never built in tests.
+    "paper": dict(heads=40, head_dim=128, layers=40, ffn_dim=13824, text_dim=4096, freq_dim=256),
+}
+
+
+@dataclass(frozen=True)
+class VideoModelConfig:
+    model: str = "tiny"
+    latent_channels: int = 4
+    heads: int = 4
+    head_dim: int = 32
+    layers: int = 4
+    ffn_dim: int = 256
+    text_dim: int = 64
+    freq_dim: int = 64
+    p_clean_history: float = 0.5
+
+    @classmethod
+    def preset(cls, model: str, **overrides) -> "VideoModelConfig":
+        if model not in PRESETS:
+            raise ValueError(f"unknown video model size {model!r}; choose one of {sorted(PRESETS)}")
+        return replace(cls(model=model, **PRESETS[model]), **overrides)
+
+
+class SameRoPE(nn.Module):
+    """Wan's RoPE for half the (joint) width, repeated for the second half."""
+
+    def __init__(self, rope: nn.Module) -> None:
+        super().__init__()
+        self.rope = rope
+
+    def forward(self, hidden_states: torch.Tensor):
+        b, c, f, h, w = hidden_states.shape
+        p_t, p_h, p_w = self.rope.patch_size
+        cos, sin = self.rope(hidden_states[..., : w // 2])
+        grid = (f // p_t, h // p_h, (w // 2) // p_w)
+
+        def twice(x):
+            x = x.reshape(*grid, x.shape[-1])
+            return torch.cat([x, x], dim=2).reshape(1, -1, 1, x.shape[-1])
+
+        return twice(cos), twice(sin)
+
+
+class ModalityPatchEmbed(nn.Module):
+    """Wan's patch embedding, then a learned vector per modality added to its half of the width."""
+
+    def __init__(self, patch: nn.Conv3d, dim: int) -> None:
+        super().__init__()
+        self.patch = patch
+        self.modality = nn.Parameter(torch.zeros(2, dim))  # zero: the pretrained RGB model is unchanged at start
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.patch(x)
+        half = y.shape[-1] // 2
+        emb = torch.cat([self.modality[0, :, None].expand(-1, half), self.modality[1, :, None].expand(-1, half)], -1)
+        return y + emb[None, :, None, None, :]
+
+
+class JointVideoDiT(nn.Module):
+    def __init__(self, cfg: VideoModelConfig, transformer=None) -> None:
+        super().__init__()
+        from diffusers import WanTransformer3DModel
+
+        self.cfg = cfg
+        self.transformer = transformer or WanTransformer3DModel(
+            patch_size=(1, 2, 2), num_attention_heads=cfg.heads, attention_head_dim=cfg.head_dim,
+            in_channels=cfg.latent_channels, out_channels=cfg.latent_channels, text_dim=cfg.text_dim,
+            freq_dim=cfg.freq_dim, ffn_dim=cfg.ffn_dim, num_layers=cfg.layers)
+        t = self.transformer
+        t.rope = SameRoPE(t.rope)
+        t.patch_embedding = ModalityPatchEmbed(t.patch_embedding, cfg.heads * cfg.head_dim)
+
+    @classmethod
+    def from_pretrained(cls, path: str, cfg: VideoModelConfig, subfolder: str | None = "transformer") -> "JointVideoDiT":
+        from diffusers import WanTransformer3DModel
+
+        return cls(cfg, WanTransformer3DModel.from_pretrained(path, subfolder=subfolder))
+
+    def forward(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, t_frames: torch.Tensor, text: torch.Tensor):
+        """z_*: (B, C, F, h, w) latents; t_frames: (B, F) noise levels in [0, 1000] per latent frame;
+        text: (B, L, text_dim). Returns the predicted velocities (v_rgb, v_xyz)."""
+        x = torch.cat([z_rgb, z_xyz], dim=-1)
+        b, _, f, h, w = x.shape
+        p_t, p_h, p_w = self.transformer.config.patch_size
+        tokens_per_frame = (h // p_h) * (w // p_w)
+        timestep = t_frames.repeat_interleave(tokens_per_frame, dim=1)  # per-token levels (Diffusion Forcing)
+        out = self.transformer(x, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
+        return out[..., : z_rgb.shape[-1]], out[..., z_rgb.shape[-1]:]
+
+
+def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.Tensor, text: torch.Tensor,
+                       gen: torch.Generator) -> torch.Tensor:
+    """Flow matching with a Diffusion-Forcing history/future split over latent frames."""
+    b, _, f = z_rgb.shape[:3]
+    z = torch.cat([z_rgb, z_xyz], dim=-1)
+    hist = torch.randint(1, f, (b,), generator=gen)  # at least one history and one future frame
+    frame = torch.arange(f)[None]
+    is_hist = frame < hist[:, None]
+    tau_future = torch.rand(b, 1, generator=gen)
+    tau_hist = torch.rand(b, 1, generator=gen) * (torch.rand(b, 1, generator=gen) >= model.cfg.p_clean_history)
+    tau = torch.where(is_hist, tau_hist, tau_future)  # (B, F)
+    eps = torch.randn(z.shape, generator=gen)
+    tt = tau[:, None, :, None, None]
+    noisy = (1 - tt) * z + tt * eps
+    w = z_rgb.shape[-1]
+    v_rgb, v_xyz = model(noisy[..., :w], noisy[..., w:], tau * 1000, text)
+    err = (torch.cat([v_rgb, v_xyz], dim=-1) - (eps - z)) ** 2
+    future = (~is_hist)[:, None, :, None, None].float()
+    return (err * future).sum() / (future.sum() * err.shape[1] * err.shape[3] * err.shape[4])

@@ -1,0 +1,50 @@
+"""The joint RGB-XYZ video model on a tiny random Wan transformer: width concatenation, modality
+embedding, shared RoPE, Diffusion-Forcing flow matching."""
+
+import numpy as np
+import torch
+
+from methods.pointaction.video_model import JointVideoDiT, VideoModelConfig, flow_matching_loss
+
+
+def latents(b=2, c=4, f=3, h=8, w=8, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    base = torch.randn(b, c, 1, h, w, generator=g)
+    drift = torch.linspace(0, 1, f).view(1, 1, f, 1, 1)
+    rgb = base + drift
+    return rgb, 0.5 * rgb.flip(-1)  # an XYZ stream that is a function of the RGB one
+
+
+def test_shapes_and_shared_rope():
+    cfg = VideoModelConfig.preset("tiny")
+    model = JointVideoDiT(cfg)
+    rgb, xyz = latents()
+    text = torch.randn(2, 5, cfg.text_dim)
+    v_rgb, v_xyz = model(rgb, xyz, torch.full((2, 3), 500.0), text)
+    assert v_rgb.shape == rgb.shape and v_xyz.shape == xyz.shape
+    cos, sin = model.transformer.rope(torch.cat([rgb, xyz], -1))
+    grid = cos.reshape(3, 4, 8, -1)  # frames, h / 2, joint w / 2 tokens
+    assert torch.equal(grid[:, :, :4], grid[:, :, 4:])  # matching RGB and XYZ tokens share positions
+    emb = model.transformer.patch_embedding.modality
+    assert emb.shape == (2, cfg.heads * cfg.head_dim) and not emb.any()  # zero-initialised
+    n = sum(p.numel() for p in model.parameters())
+    assert 5e5 < n < 3e6
+
+
+def test_flow_matching_with_diffusion_forcing_learns():
+    torch.manual_seed(0)
+    cfg = VideoModelConfig.preset("tiny")
+    model = JointVideoDiT(cfg)
+    rgb, xyz = latents(b=4)
+    text = torch.zeros(4, 3, cfg.text_dim)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(40):
+        loss = flow_matching_loss(model, rgb, xyz, text, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
+    assert model.transformer.patch_embedding.modality.abs().sum() > 0  # the modality embedding trains
