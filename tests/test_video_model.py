@@ -48,3 +48,24 @@ def test_flow_matching_with_diffusion_forcing_learns():
         losses.append(loss.item())
     assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
     assert model.transformer.patch_embedding.modality.abs().sum() > 0  # the modality embedding trains
+
+
+def test_lora_touches_only_the_adapter_weights():
+    from methods.pointaction.video_model import add_lora
+
+    torch.manual_seed(0)
+    cfg = VideoModelConfig.preset("tiny")
+    model = JointVideoDiT(cfg)
+    trainable = add_lora(model, rank=4, alpha=4)
+    assert trainable and all("lora_" in n or n.endswith("modality") for n in trainable)
+    before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    rgb, xyz = latents(b=2)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-2)
+    for _ in range(3):
+        loss = flow_matching_loss(model, rgb, xyz, torch.zeros(2, 3, cfg.text_dim), torch.Generator().manual_seed(1))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    changed = {n for n, p in model.named_parameters() if not torch.equal(p, before[n])}
+    assert changed and changed <= set(trainable)
+    assert any("lora_B" in n for n in changed)  # B starts at zero, so the adapter starts as the identity

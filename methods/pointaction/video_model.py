@@ -130,3 +130,17 @@ def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.T
     err = (torch.cat([v_rgb, v_xyz], dim=-1) - (eps - z)) ** 2
     future = (~is_hist)[:, None, :, None, None].float()
     return (err * future).sum() / (future.sum() * err.shape[1] * err.shape[3] * err.shape[4])
+
+
+def add_lora(model: JointVideoDiT, rank: int = 128, alpha: int = 64, dropout: float = 0.0) -> list[str]:
+    """Stage 2 of the paper: freeze the (RGB-pretrained) backbone and fine-tune LoRA adapters on its
+    attention and feed-forward projections (peft). The modality embedding trains too: it is new.
+    Returns the names of the trainable parameters. Paper: rank 128, alpha 64, dropout 0."""
+    from peft import LoraConfig
+
+    t = model.transformer
+    t.requires_grad_(False)
+    t.add_adapter(LoraConfig(r=rank, lora_alpha=alpha, lora_dropout=dropout, init_lora_weights=True,
+                             target_modules=["to_q", "to_k", "to_v", "to_out.0", "ffn.net.0.proj", "ffn.net.2"]))
+    t.patch_embedding.modality.requires_grad_(True)
+    return [n for n, p in model.named_parameters() if p.requires_grad]
