@@ -69,3 +69,19 @@ def test_lora_touches_only_the_adapter_weights():
     changed = {n for n, p in model.named_parameters() if not torch.equal(p, before[n])}
     assert changed and changed <= set(trainable)
     assert any("lora_B" in n for n in changed)  # B starts at zero, so the adapter starts as the identity
+
+
+def test_unipc_rollout_keeps_the_first_frame_and_is_seeded():
+    from methods.pointaction.video_model import sample_joint
+
+    torch.manual_seed(0)
+    cfg = VideoModelConfig.preset("tiny")
+    model = JointVideoDiT(cfg).eval()
+    rgb, xyz = latents(b=1)
+    text, null = torch.randn(1, 3, cfg.text_dim), torch.zeros(1, 3, cfg.text_dim)
+    out = [sample_joint(model, rgb[:, :, :1], xyz[:, :, :1], 3, text, null, steps=4,
+                        gen=torch.Generator().manual_seed(7)) for _ in range(2)]
+    (r1, x1), (r2, x2) = out
+    assert r1.shape == rgb.shape and x1.shape == xyz.shape
+    assert torch.equal(r1, r2) and torch.equal(x1, x2)
+    assert torch.equal(r1[:, :, :1], rgb[:, :, :1]) and torch.isfinite(r1).all()

@@ -144,3 +144,32 @@ def add_lora(model: JointVideoDiT, rank: int = 128, alpha: int = 64, dropout: fl
                              target_modules=["to_q", "to_k", "to_v", "to_out.0", "ffn.net.0.proj", "ffn.net.2"]))
     t.patch_embedding.modality.requires_grad_(True)
     return [n for n, p in model.named_parameters() if p.requires_grad]
+
+
+@torch.no_grad()
+def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch.Tensor, frames: int,
+                 text: torch.Tensor, null_text: torch.Tensor, steps: int = 40, cfg_scale: float = 2.5,
+                 flow_shift: float = 3.0, gen: torch.Generator | None = None):
+    """Roll out `frames` latent frames from the observed first one (kept clean as history), with
+    diffusers' UniPC scheduler in flow-prediction mode and classifier-free guidance on the text
+    (paper: 40 steps, CFG 2.5). first_*: (B, C, 1, h, w). Returns (z_rgb, z_xyz), (B, C, frames, h, w)."""
+    from diffusers import UniPCMultistepScheduler
+
+    sched = UniPCMultistepScheduler(num_train_timesteps=1000, prediction_type="flow_prediction",
+                                    use_flow_sigmas=True, flow_shift=flow_shift)
+    sched.set_timesteps(steps)
+    b, c, _, h, w = first_rgb.shape
+    first = torch.cat([first_rgb, first_xyz], dim=-1)
+    x = torch.randn((b, c, frames, h, 2 * w), generator=gen)
+    x[:, :, :1] = first
+    for t in sched.timesteps:
+        levels = torch.full((b, frames), float(t))
+        levels[:, 0] = 0.0  # the history frame is clean
+        both = model(torch.cat([x[..., :w]] * 2), torch.cat([x[..., w:]] * 2), torch.cat([levels] * 2),
+                     torch.cat([text, null_text]))
+        v = torch.cat(both, dim=-1)
+        v_text, v_null = v[:b], v[b:]
+        v = v_null + cfg_scale * (v_text - v_null)
+        x = sched.step(v, t, x).prev_sample
+        x[:, :, :1] = first
+    return x[..., :w], x[..., w:]
