@@ -9,13 +9,14 @@ first frame is encoded on its own, causally), spatial size divided by s_s.
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 import torch
 from torch import nn
+
+from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 
 
 class LatentCodec(Protocol):
@@ -128,18 +129,10 @@ class LightCodec(nn.Module):
         return losses
 
     def save(self, directory: Path) -> None:
-        from safetensors.torch import save_file
-
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(directory / "codec.safetensors"))
-        (directory / "codec_config.json").write_text(json.dumps(asdict(self.cfg), indent=2))
+        save_checkpoint(self, self.cfg, directory, "codec")
 
     @classmethod
     def load(cls, directory: Path) -> "LightCodec":
-        from safetensors.torch import load_file
-
-        directory = Path(directory)
-        codec = cls(LightCodecConfig(**json.loads((directory / "codec_config.json").read_text())))
-        codec.load_state_dict(load_file(str(directory / "codec.safetensors")))
+        codec = cls(read_config(directory, "codec", LightCodecConfig))
+        load_weights(codec, directory, "codec")
         return codec

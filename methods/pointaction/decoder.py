@@ -10,14 +10,14 @@ the points with dropout (up to 20 %) and Gaussian jitter (sigma 0.05, in normali
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
 from methods.common.dit import AdaLNBlock, FinalLayer, timestep_embedding
 from methods.common.point_encoder import PointNetEncoder
 
@@ -49,9 +49,7 @@ class DecoderConfig:
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "DecoderConfig":
-        if model not in PRESETS:
-            raise ValueError(f"unknown decoder size {model!r}; choose one of {sorted(PRESETS)}")
-        return replace(cls(model=model, **PRESETS[model]), **overrides)
+        return preset(cls, PRESETS, model, **overrides)
 
 
 class PointActionDecoder(nn.Module):
@@ -151,30 +149,12 @@ def sample_actions(model: PointActionDecoder, ddim, points: torch.Tensor, state:
 
 def save_decoder(model: PointActionDecoder, directory: Path) -> None:
     """safetensors weights + JSON config (never pickle)."""
-    from safetensors.torch import save_file
-
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(directory / "decoder.safetensors"))
-    (directory / "decoder_config.json").write_text(json.dumps(asdict(model.cfg), indent=2))
+    save_checkpoint(model, model.cfg, directory, "decoder")
 
 
 def load_decoder(directory: Path) -> PointActionDecoder:
-    from safetensors.torch import load_file
-
-    directory = Path(directory)
-    cfg = DecoderConfig(**json.loads((directory / "decoder_config.json").read_text()))
-    model = PointActionDecoder(cfg)
-    state = load_file(str(directory / "decoder.safetensors"))
-    expected = model.state_dict()
-    problems = [f"{k}: checkpoint {tuple(state[k].shape)} vs config {tuple(v.shape)}"
-                for k, v in expected.items() if k in state and state[k].shape != v.shape]
-    missing = sorted(set(expected) - set(state))
-    extra = sorted(set(state) - set(expected))
-    if problems or missing or extra:
-        raise ValueError(f"{directory}: checkpoint does not match its config: "
-                         + "; ".join(problems + [f"missing {m}" for m in missing] + [f"unexpected {e}" for e in extra]))
-    model.load_state_dict(state)
+    model = PointActionDecoder(read_config(directory, "decoder", DecoderConfig))
+    load_weights(model, directory, "decoder")
     return model
 
 

@@ -10,8 +10,7 @@
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -20,6 +19,7 @@ import torch
 from torch import nn
 
 from harness.errors import HarnessError
+from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
 
 
 class Segmenter(Protocol):
@@ -70,9 +70,7 @@ class SegmenterConfig:
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "SegmenterConfig":
-        if model not in SEG_PRESETS:
-            raise ValueError(f"unknown segmenter size {model!r}; choose one of {sorted(SEG_PRESETS)}")
-        return replace(cls(model=model, **SEG_PRESETS[model]), **overrides)
+        return preset(cls, SEG_PRESETS, model, **overrides)
 
 
 def _block(cin: int, cout: int) -> nn.Sequential:
@@ -143,20 +141,12 @@ class LearnedSegmenter:
         return (self.net(_to_input(rgb)) > 0).numpy()
 
     def save(self, directory: Path) -> None:
-        from safetensors.torch import save_file
-
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.contiguous() for k, v in self.net.state_dict().items()}, str(directory / "segmenter.safetensors"))
-        (directory / "segmenter_config.json").write_text(json.dumps(asdict(self.cfg), indent=2))
+        save_checkpoint(self.net, self.cfg, directory, "segmenter")
 
     @classmethod
     def load(cls, directory: Path) -> "LearnedSegmenter":
-        from safetensors.torch import load_file
-
-        directory = Path(directory)
-        seg = cls(SegmenterConfig(**json.loads((directory / "segmenter_config.json").read_text())))
-        seg.net.load_state_dict(load_file(str(directory / "segmenter.safetensors")))
+        seg = cls(read_config(directory, "segmenter", SegmenterConfig))
+        load_weights(seg.net, directory, "segmenter")
         seg.net.eval()
         return seg
 

@@ -11,10 +11,12 @@ transformer loads into the same code (`from_pretrained`); tests use a tiny rando
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from methods.common.checkpoint import preset
 
 PRESETS = {
     # About 1 M parameters: seconds per step on CPU.
@@ -39,9 +41,7 @@ class VideoModelConfig:
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "VideoModelConfig":
-        if model not in PRESETS:
-            raise ValueError(f"unknown video model size {model!r}; choose one of {sorted(PRESETS)}")
-        return replace(cls(model=model, **PRESETS[model]), **overrides)
+        return preset(cls, PRESETS, model, **overrides)
 
 
 class SameRoPE(nn.Module):
