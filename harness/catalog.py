@@ -21,6 +21,7 @@ SUITES: Registry[Path] = Registry("suite", check=_is_suite_file, entry_point_gro
 
 METHODS.register("random", "methods.reference.random_policy:RandomMethod")
 METHODS.register("expert", "methods.reference.expert:ExpertMethod")
+METHODS.register("pointaction", "methods.pointaction.method:PointActionMethod")
 
 # sim15: the paper's protocol (10 seen tasks, 5 unseen ones) on the simulators that run here.
 SIM15_SEEN = ["maniskill/PickCube", "maniskill/StackCube", "maniskill/PushCube", "maniskill/PullCube",

@@ -15,7 +15,8 @@ def _cmd_run(args) -> int:
 
     opts = RunOptions(suite=args.suite, profile=args.profile, executor=args.executor, workers=args.workers,
                       out=Path(args.out) if args.out else None, results_dir=Path(args.results_dir),
-                      argv=tuple(sys.argv), quiet=args.quiet, skip_unavailable=args.skip_unavailable)
+                      argv=tuple(sys.argv), quiet=args.quiet, skip_unavailable=args.skip_unavailable,
+                      cache_dir=Path(args.cache_dir))
     summary = run(opts)
     print(f"run folder: {summary.run_dir}")
     print(f"units: {summary.total} ({summary.skipped} found already logged, {summary.ran} run now) "
@@ -167,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="run folder (default: <results-dir>/<suite>-<profile>-<hash>)")
     r.add_argument("--results-dir", default="results/runs")
     r.add_argument("--quiet", action="store_true")
+    r.add_argument("--cache-dir", default="results/cache",
+                   help="demos and trained parts, shared between runs by content hash (safe to delete)")
     r.add_argument("--skip-unavailable", action="store_true",
                    help="go on without tasks this machine cannot run (e.g. RoboCasa without its assets)")
     r.set_defaults(fn=_cmd_run)

@@ -6,16 +6,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from harness.catalog import METHODS, TASKS
 from harness.units import EvalUnit
 from tasks.base import Task, TaskOptions
+from tasks.control import EE_CONTROL
 
 
 @dataclass
 class WorkerState:
     tasks: dict[tuple, Task] = field(default_factory=dict)
-    methods: dict[str, object] = field(default_factory=dict)
+    methods: dict[tuple, object] = field(default_factory=dict)
+    converters: dict[int, object] = field(default_factory=dict)
 
     def task(self, unit: EvalUnit, render: bool) -> Task:
         key = (unit.task, unit.regime, render, tuple(unit.image_size))
@@ -26,10 +29,23 @@ class WorkerState:
         return self.tasks[key]
 
     def method(self, unit: EvalUnit):
-        if unit.config_hash not in self.methods:
+        # A trained method is one checkpoint per (config, task): key on the checkpoint too.
+        key = (unit.config_hash, unit.checkpoint)
+        if key not in self.methods:
             cls = METHODS.get(unit.method)
-            self.methods[unit.config_hash] = cls(cls.Config(**unit.config))
-        return self.methods[unit.config_hash]
+            method = cls(cls.Config(**unit.config))
+            if unit.checkpoint:
+                method.load(Path(unit.checkpoint))
+            self.methods[key] = method
+        return self.methods[key]
+
+    def ee_converter(self, task: Task):
+        """The task's ee_pose -> native converter (built once per simulator instance)."""
+        if id(task) not in self.converters:
+            from tasks.control import ee_converter
+
+            self.converters[id(task)] = ee_converter(task)
+        return self.converters[id(task)]
 
     def close(self) -> None:
         for t in self.tasks.values():
@@ -58,17 +74,23 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
         chunk = policy.act(obs)
         timings["policy_s"] += time.perf_counter() - t
         chunks += 1
-        if chunk.control != spec.control:
+        # Chunks come in the task's native control or in the cross-simulator ee_pose convention
+        # (tasks/control.py), whose rows each hold for chunk.dt / control_dt control steps.
+        ee = chunk.control == EE_CONTROL and spec.control != EE_CONTROL
+        if chunk.control != spec.control and not ee:
             raise ValueError(f"{unit.method} returned actions in {chunk.control!r}; "
-                             f"{unit.task} executes {spec.control!r}")
+                             f"{unit.task} executes {spec.control!r} (or {EE_CONTROL!r})")
+        conv = state.ee_converter(task) if ee else None
+        repeat = max(1, round(chunk.dt / spec.control_dt)) if ee else 1
         t = time.perf_counter()
-        for action in chunk.actions:
-            result = task.step(action)
-            obs, steps = result.obs, steps + 1
-            if result.success:  # success at any step ends the episode (robomimic's protocol)
-                success = True
-                break
-            if steps >= spec.horizon:
+        for row in chunk.actions:
+            for _ in range(repeat):
+                result = task.step(conv.native(row, obs) if ee else row)
+                obs, steps = result.obs, steps + 1
+                if result.success or steps >= spec.horizon:  # success at any step ends it (robomimic)
+                    break
+            success = result.success
+            if success or steps >= spec.horizon:
                 break
         timings["sim_s"] += time.perf_counter() - t
 

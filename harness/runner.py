@@ -20,6 +20,7 @@ from harness.executors import make_executor
 from harness.progress import Progress
 from harness.store import RunStore
 from harness.suite import ResolvedSuite, load_suite, resolve
+from harness.training import TrainUnit, train, train_units
 from harness.units import EvalUnit, expand, short_hash
 
 DEFAULT_RESULTS = Path("results/runs")
@@ -35,6 +36,7 @@ class RunOptions:
     results_dir: Path = DEFAULT_RESULTS
     argv: tuple[str, ...] = ()
     quiet: bool = False
+    cache_dir: Path = Path("results/cache")  # demos and trained parts, content-addressed (harness/training.py)
     skip_unavailable: bool = False  # drop tasks this machine cannot run (say which) instead of refusing
 
 
@@ -44,6 +46,7 @@ class Plan:
     units: list[EvalUnit]
     run_id: str
     run_dir: Path
+    trainings: list[TrainUnit] = field(default_factory=list)
 
 
 @dataclass
@@ -103,9 +106,9 @@ def plan(opts: RunOptions) -> Plan:
             problems.append(f"method {entry.method!r} has capabilities {sorted(mcls.capabilities)}; "
                             f"suite {spec.name!r} needs {spec.capability!r}")
             continue
-        if mcls.needs_training:
-            problems.append(f"method {entry.method!r} needs training, which suite {spec.name!r} "
-                            "does not provide (no demos in its profile)")
+        if mcls.needs_training and not resolved.demos:
+            problems.append(f"method {entry.method!r} needs training: give profile {resolved.profile!r} of "
+                            f"suite {spec.name!r} a `demos: N` (demos recorded per task from the training seeds)")
         for tname, tcls in tasks.items():
             reason = mcls.unsupported_reason(tcls)
             if reason:
@@ -124,7 +127,11 @@ def plan(opts: RunOptions) -> Plan:
     units = expand(resolved, methods, tasks)
     run_id = f"{spec.name}-{resolved.profile}-{short_hash([spec.sha256, resolved.profile], 8)}"
     run_dir = Path(opts.out) if opts.out else Path(opts.results_dir) / run_id
-    return Plan(resolved, units, run_id, run_dir)
+    trainings = train_units(units)
+    folder = {(t.config_hash, t.task): str(t.folder(run_dir).resolve()) for t in trainings}
+    units = [dataclasses.replace(u, checkpoint=folder[(u.config_hash, u.task)]) if u.train_seeds else u
+             for u in units]
+    return Plan(resolved, units, run_id, run_dir, trainings)
 
 
 def manifest_for(p: Plan, opts: RunOptions) -> dict:
@@ -159,6 +166,7 @@ def run(opts: RunOptions) -> RunSummary:
         summary = RunSummary(p.run_dir, total=len(p.units), skipped=len(p.units) - len(todo), ran=0)
         log = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, file=sys.stderr))
         log(f"run {p.run_dir}: {len(p.units)} units, {summary.skipped} already logged, {len(todo)} to run")
+        todo = _train_what_is_needed(p, todo, store, summary, log, opts.cache_dir)
         if todo:
             progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
                                 stream=sys.stderr if not opts.quiet else _Null())
@@ -181,6 +189,32 @@ def run(opts: RunOptions) -> RunSummary:
         return summary
     finally:
         store.close()
+
+
+def _train_what_is_needed(p: Plan, todo: list[EvalUnit], store: RunStore, summary: RunSummary, log,
+                          cache_dir: Path) -> list[EvalUnit]:
+    """Fit each (config, task) that still has units to run, in this process, before evaluating. A
+    training that raises is logged; its units stay pending (a rerun trains again) and the rest go on."""
+    pending = {(u.config_hash, u.task) for u in todo}
+    failed = set()
+    for t in p.trainings:
+        if (t.config_hash, t.task) not in pending:
+            continue
+        t0 = time.monotonic()
+        try:
+            train(t, p.run_dir, cache_dir, log)
+        except Exception:
+            import traceback
+
+            err = traceback.format_exc()
+            store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
+                             "task": t.task, "error": err})
+            summary.errors.append((f"train-{t.train_id}", err))
+            failed.add((t.config_hash, t.task))
+            log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
+            continue
+        log(f"trained {t.label} on {t.task} in {time.monotonic() - t0:.0f} s -> {t.folder(p.run_dir)}")
+    return [u for u in todo if (u.config_hash, u.task) not in failed]
 
 
 class _Null:

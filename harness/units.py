@@ -28,6 +28,8 @@ def build_config(method_cls: type, entry: MethodEntry, resolved: ResolvedSuite) 
     overlay = dict(entry.config)
     if resolved.model is not None and "model" in fields and "model" not in overlay:
         overlay["model"] = resolved.model
+    if resolved.demos is not None and "demos" in fields and "demos" not in overlay:
+        overlay["demos"] = resolved.demos  # a trained method's demo count is part of what it is
     unknown = sorted(set(overlay) - set(fields))
     if unknown:
         raise ConfigError(
@@ -39,7 +41,10 @@ def build_config(method_cls: type, entry: MethodEntry, resolved: ResolvedSuite) 
             raise ConfigError(
                 f"{resolved.spec.path}: method {entry.method!r} config field {key!r}: expected "
                 f"{type(default).__name__}, got {value!r}")
-    return cfg_cls(**overlay)
+    try:
+        return cfg_cls(**overlay)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{resolved.spec.path}: method {entry.method!r} (label {entry.label!r}): {e}") from None
 
 
 def _same_kind(default: Any, value: Any) -> bool:
@@ -75,14 +80,20 @@ class EvalUnit:
     seed: int
     episode: int  # index within the cell
     image_size: tuple[int, int]
-
+    # A trained method's checkpoint folder (from its training unit). Not part of the id: the id
+    # already hashes what determines the checkpoint (config, task, training seeds).
+    checkpoint: str | None = None
+    train_seeds: tuple[int, int] | None = None  # (first, count) of the demos it trained on
 
 
 def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
-             image_size: tuple[int, int]) -> dict:
+             image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None) -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
-    return {"method": method, "config": config, "task": task, "task_version": task_version,
-            "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
+    ident = {"method": method, "config": config, "task": task, "task_version": task_version,
+             "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
+    if train_seeds is not None:
+        ident["train_seeds"] = list(train_seeds)
+    return ident
 
 
 def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type]) -> list[EvalUnit]:
@@ -90,12 +101,14 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
     for entry in resolved.methods:
         cfg = config_dict(build_config(methods[entry.method], entry, resolved))
         chash = short_hash({"method": entry.method, "config": cfg})
+        trained = getattr(methods[entry.method], "needs_training", False)
+        train_seeds = (resolved.spec.seeds.train_start, resolved.demos or 0) if trained else None
         for task_name in resolved.tasks:
             tcls = tasks[task_name]
             for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
-                                     seed, resolved.image_size)
+                                     seed, resolved.image_size, train_seeds)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
@@ -103,7 +116,7 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         config_hash=chash,
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
-                        image_size=resolved.image_size))
+                        image_size=resolved.image_size, train_seeds=train_seeds))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

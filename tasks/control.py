@@ -133,21 +133,12 @@ class EEPoseTask:
 def expert_ee_chunk(inner: Task, seed: int, k: int = STEPS_PER_CHUNK_STEP) -> tuple[np.ndarray, bool]:
     """Run the task's expert in its native control and express the episode as an ee_pose chunk
     (one row per chunk step: the target of every k-th control step). Returns (chunk, success)."""
-    from harness.registry import import_target
+    from tasks.chunks import ExpertRun
 
-    cls = type(inner)
     conv = ee_converter(inner)
-    obs = inner.reset(seed)
-    policy = import_target(cls.expert, "expert")(cls, inner.spec, seed, **cls.expert_args)
-    policy.reset(obs)
-    targets, success = [], False
-    while len(targets) < inner.spec.horizon and not success:
-        for native in policy.act(obs).actions:
-            r = inner.step(native)
-            targets.append(conv.from_native(native, r.obs))
-            obs, success = r.obs, r.success
-            if success or len(targets) >= inner.spec.horizon:
-                break
+    run = ExpertRun(inner, seed)
+    targets = [conv.from_native(native, r.obs) for _, native, r in run]
+    success = run.success
     rows = targets[k - 1::k]
     if len(targets) % k:
         rows.append(targets[-1])

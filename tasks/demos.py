@@ -54,8 +54,8 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     import pandas as pd
 
     from harness.catalog import TASKS
-    from harness.registry import import_target
     from tasks.base import TaskOptions
+    from tasks.chunks import ExpertRun
 
     out = Path(out)
     if (out / "meta" / "info.json").exists():
@@ -69,7 +69,6 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     regime = cls.regimes[0]
     task = cls(TaskOptions(render=True, image_size=cfg.image_size, regime=regime))
     spec = task.spec
-    expert_cls = import_target(cls.expert, f"expert of {cfg.task!r}")
     from tasks.control import ee_converter
 
     to_ee = ee_converter(task)  # each native action also in the cross-simulator ee_pose convention
@@ -86,25 +85,17 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     seed = cfg.seed_start
     try:
         while len(episodes) < cfg.n and seed < cfg.seed_start + attempts:
-            obs = task.reset(seed)
-            policy = expert_cls(cls, spec, seed, **cls.expert_args)
-            policy.reset(obs)
-            ep_obs, ep_act, ep_ee, success = [obs], [], [], False
-            while len(ep_act) < spec.horizon and not success:
-                for a in policy.act(obs).actions:
-                    r = task.step(a)
-                    ep_act.append(np.asarray(a, np.float32))
-                    ep_ee.append(to_ee.from_native(np.asarray(a, np.float32), r.obs))
-                    obs, success = r.obs, r.success
-                    if success or len(ep_act) >= spec.horizon:
-                        break
-                    ep_obs.append(obs)
-            if not success:
+            run = ExpertRun(task, seed)
+            ep_obs, ep_act, ep_ee = [], [], []  # one observation per action: the frame it was chosen on
+            for o, a, r in run:
+                ep_obs.append(o)
+                ep_act.append(a)
+                ep_ee.append(to_ee.from_native(a, r.obs))
+            if not run.success:
                 failures.append({"seed": seed, "steps": len(ep_act), "reason": "timeout",
-                                 "policy_info": getattr(policy, "episode_info", dict)()})
+                                 "policy_info": getattr(run.policy, "episode_info", dict)()})
                 seed += 1
                 continue
-            ep_obs = ep_obs[:len(ep_act)]  # one observation per action: the frame the action was chosen on
             idx = len(episodes)
             start = sum(e["length"] for e in episodes)
             for i, (o, a, ee) in enumerate(zip(ep_obs, ep_act, ep_ee)):
@@ -187,12 +178,16 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES) -> dict:
+def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES, indices=None) -> dict:
     """One recorded episode: the LeRobot part (rgb, state, action) through the v3 reader, plus the
     lossless geometry (depth, robot mask, cameras) and the XYZ rebuilt from it; downsampled to
-    `frames` (the paper's 49) unless frames is None."""
+    `frames` (the paper's 49) unless frames is None, or taken at explicit frame `indices`."""
     ds = LeRobotV3(root)
-    out = ds.episode(episode, frames=frames)
+    out = ds.episode(episode, frames=None if indices is not None else frames)
+    if indices is not None:
+        sel = np.asarray(indices, int)
+        out = {k: (v[sel] if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+        out["indices"] = sel
     geo = np.load(Path(root) / ds.info["pointaction"]["geometry_path"].format(episode_index=episode))
     sel = out["indices"]
     out.update(depth=geo["depth"][sel], robot_mask=geo["robot_mask"][sel], intrinsics=geo["intrinsics"][sel],

@@ -19,14 +19,14 @@ def synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4), seed=0):
     points = (start + vel * t + cloud).astype(np.float32)
     actions = np.concatenate([points.mean(2), np.zeros((n, cfg.chunk, cfg.action_dim - 3))], -1).astype(np.float32)
     state = rng.normal(size=(n, cfg.state_dim)).astype(np.float32)
-    return cfg, {"points": points, "actions": actions, "state": state}
+    return cfg, {"robot": points, "actions": actions, "state": state}
 
 
 def test_shapes_and_paper_size():
     cfg, data = synthetic(n=2)
     model = PointActionDecoder(cfg)
     noisy = torch.randn(2, cfg.chunk, cfg.action_dim)
-    out = model(noisy, torch.tensor([3, 50]), torch.as_tensor(data["points"]), torch.as_tensor(data["state"]))
+    out = model(noisy, torch.tensor([3, 50]), torch.as_tensor(data["robot"]), torch.as_tensor(data["state"]))
     assert out.shape == (2, cfg.chunk, cfg.action_dim)
     paper = PointActionDecoder(DecoderConfig.preset("paper"))
     n = sum(p.numel() for p in paper.parameters())
@@ -36,7 +36,7 @@ def test_shapes_and_paper_size():
 
 def test_augmentation_keeps_shapes_and_moves_points():
     cfg, data = synthetic(n=2)
-    p = torch.as_tensor(data["points"])
+    p = torch.as_tensor(data["robot"])
     q = augment_points(p, cfg, torch.Generator().manual_seed(0))
     assert q.shape == p.shape and not torch.equal(p, q)
 
@@ -46,7 +46,7 @@ def test_training_lowers_the_loss_and_sampling_follows_the_points():
     # 16 episodes x 49 frames x 24 points: the per-point MLP dominates CPU time, so keep it small.
     cfg, data = synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=24))
     model = PointActionDecoder(cfg)
-    model.fit_normalisation(data["actions"], data["state"], data["points"])
+    model.fit_normalisation(data["actions"], data["state"], data["robot"])
     ddpm, ddim = schedulers(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=cfg.weight_decay)
     batch = {k: torch.as_tensor(v) for k, v in data.items()}
@@ -59,17 +59,35 @@ def test_training_lowers_the_loss_and_sampling_follows_the_points():
         opt.step()
         losses.append(loss.item())
     assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
-    pred = sample_actions(model, ddim, batch["points"][:4], batch["state"][:4], torch.Generator().manual_seed(1))
+    pred = sample_actions(model, ddim, batch["robot"][:4], batch["state"][:4], torch.Generator().manual_seed(1))
     assert pred.shape == (4, cfg.chunk, cfg.action_dim)
     err = (pred[..., :3] - batch["actions"][:4, :, :3]).abs().mean().item()
     spread = batch["actions"][..., :3].std().item()
     assert err < spread, f"decoded positions off by {err:.3f} m against a spread of {spread:.3f} m"
 
 
+def test_every_ablation_input_runs_through_the_decoder():
+    cfg, data = synthetic(n=2)
+    for inputs in (("rgb",), ("scene",), ("robot", "scene"), ("rgb", "robot")):
+        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, inputs=inputs))
+        feeds = {"robot": torch.as_tensor(data["robot"]), "scene": torch.as_tensor(data["robot"]) * 2,
+                 "rgb": torch.rand(2, cfg.chunk, 3, 32, 32) * 2 - 1}
+        out = model(torch.randn(2, cfg.chunk, cfg.action_dim), torch.tensor([1, 2]), feeds,
+                    torch.as_tensor(data["state"]))
+        assert out.shape == (2, cfg.chunk, cfg.action_dim)
+        assert len(model.encoders) == len(inputs)
+    with pytest.raises(ValueError, match="missing \\['scene'\\]"):
+        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, inputs=("robot", "scene")))
+        model(torch.randn(1, cfg.chunk, cfg.action_dim), torch.tensor([1]), {"robot": feeds["robot"][:1]},
+              torch.as_tensor(data["state"][:1]))
+    with pytest.raises(ValueError, match="inputs"):
+        DecoderConfig(inputs=("depth",))
+
+
 def test_save_load_round_trip_is_bit_exact(tmp_path):
     cfg, data = synthetic(n=2)
     model = PointActionDecoder(cfg)
-    model.fit_normalisation(data["actions"], data["state"], data["points"])
+    model.fit_normalisation(data["actions"], data["state"], data["robot"])
     save_decoder(model, tmp_path / "ckpt")
     again = load_decoder(tmp_path / "ckpt")
     for (k, a), (_, b) in zip(model.state_dict().items(), again.state_dict().items()):
@@ -101,10 +119,15 @@ def test_fps_spreads_points():
 def test_dataset_from_recorded_demos(tmp_path):
     from tasks.demos import DemoConfig, record_demos
 
-    record_demos(DemoConfig(task="robosuite/Lift", n=2), tmp_path / "demos", progress=lambda m: None)
+    record_demos(DemoConfig(task="robosuite/Lift", n=2, image_size=(64, 64)), tmp_path / "demos",
+                 progress=lambda m: None)
     cfg = DecoderConfig.preset("tiny")
-    data = dataset_from_demos(tmp_path / "demos", cfg.n_points)
-    assert data["points"].shape == (2, 49, cfg.n_points, 3) and data["actions"].shape == (2, 49, 7)
+    data = dataset_from_demos(tmp_path / "demos", ("robot", "scene", "rgb"), cfg.n_points)
+    assert data["robot"].shape == (2, 49, cfg.n_points, 3) and data["actions"].shape == (2, 49, 7)
+    assert data["scene"].shape == (2, 49, cfg.n_points, 3) and data["rgb"].shape == (2, 49, 3, 64, 64)
     assert data["state"].shape == (2, 16)
+    # the chunk time base: 49 frames 2 control steps apart; the demo ends (success) before the chunk
+    # does, so its last frames repeat the final pose
+    assert np.allclose(data["actions"][:, -1], data["actions"][:, -2])
     # ground-truth robot points: mostly the arm above the table (the rest is its pedestal)
-    assert (data["points"][..., 2] > 0.8).mean() > 0.5 and np.isfinite(data["points"]).all()
+    assert (data["robot"][..., 2] > 0.8).mean() > 0.5 and np.isfinite(data["robot"]).all()

@@ -91,7 +91,9 @@ class LightCodec(nn.Module):
             cfg.latent_channels, cfg.temporal_factor, cfg.spatial_factor)
         stages = cfg.spatial_factor.bit_length() - 1
         c = cfg.channels
-        enc = [nn.Conv3d(3, c, 3, padding=1), nn.SiLU()]
+        # Spatial-only convolutions before the temporal stride: latent frame k sees frames 4k-3..4k only,
+        # so the first latent is the first frame alone (what a rollout is conditioned on).
+        enc = [nn.Conv3d(3, c, (1, 3, 3), padding=(0, 1, 1)), nn.SiLU()]
         for _ in range(stages):
             enc += [nn.Conv3d(c, c, (1, 4, 4), stride=(1, 2, 2), padding=(0, 1, 1)), nn.SiLU()]
         # Time: the first frame repeated s_t - 1 times in front, then stride s_t (causal, like Wan).
@@ -101,7 +103,7 @@ class LightCodec(nn.Module):
                                   stride=(cfg.temporal_factor, 1, 1)), nn.SiLU()]
         for _ in range(stages):
             dec += [nn.ConvTranspose3d(c, c, (1, 4, 4), stride=(1, 2, 2), padding=(0, 1, 1)), nn.SiLU()]
-        dec += [nn.Conv3d(c, 3, 3, padding=1)]
+        dec += [nn.Conv3d(c, 3, (1, 3, 3), padding=(0, 1, 1))]
         self.dec = nn.Sequential(*dec)
 
     def encode(self, video: torch.Tensor) -> torch.Tensor:
@@ -125,7 +127,7 @@ class LightCodec(nn.Module):
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(loss.item())
         return losses
 
     def save(self, directory: Path) -> None:

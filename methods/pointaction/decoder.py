@@ -1,7 +1,9 @@
 """PointAction's point-to-action decoder, as the paper describes it.
 
 Per frame: FPS to N robot points, a shared PointNet-style encoder -> one feature per frame. The
-noisy action of each of the T = 49 chunk steps is concatenated with its frame's point feature,
+ablation's other decoder inputs are configs of the same network (`inputs`): full-scene points, robot
+and scene points through two encoders (features concatenated), RGB frames through a small CNN, or
+RGB + robot points. The noisy action of each of the T = 49 chunk steps is concatenated with its frame's point feature,
 projected to the DiT width, given a learned positional embedding, and denoised by AdaLN blocks whose
 only conditioning is the diffusion step and the first-frame robot state. Epsilon prediction, a
 100-step schedule (squaredcos_cap_v2, as DP3), DDIM with 10 steps at inference. Training augments
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import torch
@@ -27,6 +30,9 @@ PRESETS = {
     "small": dict(n_points=256, hidden=128, depth=4, heads=4, point_feature=64),
     "paper": dict(n_points=512, hidden=256, depth=6, heads=4, point_feature=64),
 }
+POINT_INPUTS = ("robot", "scene")  # (B, T, N, 3) world-frame points
+IMAGE_INPUTS = ("rgb",)  # (B, T, 3, H, W) in [-1, 1]
+INPUTS = POINT_INPUTS + IMAGE_INPUTS
 
 
 @dataclass(frozen=True)
@@ -46,18 +52,44 @@ class DecoderConfig:
     jitter: float = 0.05
     lr: float = 5e-4
     weight_decay: float = 1e-4
+    inputs: tuple[str, ...] = ("robot",)  # the paper's decoder reads robot points only
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inputs", tuple(self.inputs))  # JSON configs give lists
+        bad = [i for i in self.inputs if i not in INPUTS]
+        if bad or not self.inputs or len(set(self.inputs)) != len(self.inputs):
+            raise ValueError(f"DecoderConfig.inputs {self.inputs!r}: expected distinct names among {INPUTS}")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "DecoderConfig":
         return preset(cls, PRESETS, model, **overrides)
 
 
+class FrameCNN(nn.Module):
+    """(B, T, 3, H, W) -> (B, T, out_dim): a small strided CNN per frame, global average pooled, so
+    any frame size works."""
+
+    def __init__(self, out_dim: int, width: int = 32) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(3, width, 4, 2, 1), nn.SiLU(), nn.Conv2d(width, 2 * width, 4, 2, 1), nn.SiLU(),
+            nn.Conv2d(2 * width, 4 * width, 4, 2, 1), nn.SiLU(), nn.AdaptiveAvgPool2d(1), nn.Flatten(),
+            nn.Linear(4 * width, out_dim), nn.LayerNorm(out_dim))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        b, t = frames.shape[:2]
+        return self.net(frames.flatten(0, 1)).reshape(b, t, -1)
+
+
 class PointActionDecoder(nn.Module):
     def __init__(self, cfg: DecoderConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.points = PointNetEncoder(out_dim=cfg.point_feature)
-        self.inp = nn.Linear(cfg.action_dim + cfg.point_feature, cfg.hidden)
+        # One encoder per input (robot and scene points get separate weights: "two encoders").
+        self.encoders = nn.ModuleDict({
+            name: PointNetEncoder(out_dim=cfg.point_feature) if name in POINT_INPUTS else FrameCNN(cfg.point_feature)
+            for name in cfg.inputs})
+        self.inp = nn.Linear(cfg.action_dim + cfg.point_feature * len(cfg.inputs), cfg.hidden)
         self.pos = nn.Parameter(torch.zeros(1, cfg.chunk, cfg.hidden))
         nn.init.normal_(self.pos, std=0.02)
         self.t_mlp = nn.Sequential(nn.Linear(cfg.hidden, cfg.hidden), nn.SiLU(), nn.Linear(cfg.hidden, cfg.hidden))
@@ -73,18 +105,30 @@ class PointActionDecoder(nn.Module):
         self.register_buffer("point_scale", torch.ones(()))
 
     # -- the network ----------------------------------------------------------------------
-    def forward(self, noisy: torch.Tensor, t: torch.Tensor, points: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """noisy (B, T, D) normalised actions, t (B,) steps, points (B, T, N, 3) normalised,
-        state (B, S) normalised -> predicted noise (B, T, D)."""
-        feats = self.points(points)
-        x = self.inp(torch.cat([noisy, feats], dim=-1)) + self.pos[:, : noisy.shape[1]]
+    def forward(self, noisy: torch.Tensor, t: torch.Tensor, inputs: Mapping[str, torch.Tensor] | torch.Tensor,
+                state: torch.Tensor) -> torch.Tensor:
+        """noisy (B, T, D) normalised actions, t (B,) steps, inputs {name: normalised (B, T, N, 3)
+        points or (B, T, 3, H, W) frames} (a bare tensor = robot points), state (B, S) normalised ->
+        predicted noise (B, T, D)."""
+        inputs = self._as_inputs(inputs)
+        feats = [self.encoders[name](inputs[name]) for name in self.cfg.inputs]
+        x = self.inp(torch.cat([noisy, *feats], dim=-1)) + self.pos[:, : noisy.shape[1]]
         cond = self.t_mlp(timestep_embedding(t, self.cfg.hidden)) + self.s_mlp(state)
         for block in self.blocks:
             x = block(x, cond)
         return self.final(x, cond)
 
+    def _as_inputs(self, inputs) -> Mapping[str, torch.Tensor]:
+        if isinstance(inputs, torch.Tensor):
+            inputs = {"robot": inputs}
+        missing = [n for n in self.cfg.inputs if n not in inputs]
+        if missing:
+            raise ValueError(f"decoder with inputs {self.cfg.inputs} was given {sorted(inputs)}; missing {missing}")
+        return inputs
+
     # -- normalisation --------------------------------------------------------------------
     def fit_normalisation(self, actions: np.ndarray, states: np.ndarray, points: np.ndarray) -> None:
+        """`points`: every point input's points together (one world-frame box for all of them)."""
         a = torch.as_tensor(actions.reshape(-1, actions.shape[-1]), dtype=torch.float32)
         s = torch.as_tensor(states.reshape(-1, states.shape[-1]), dtype=torch.float32)
         p = torch.as_tensor(points.reshape(-1, 3), dtype=torch.float32)
@@ -101,6 +145,17 @@ class PointActionDecoder(nn.Module):
 
     def norm_state(self, s: torch.Tensor) -> torch.Tensor:
         return (s - self.state_mean) / self.state_std
+
+    def norm_inputs(self, inputs, gen: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Points into the training box (augmented when `gen` is given: training); frames as given."""
+        out = {}
+        for name, x in self._as_inputs(inputs).items():
+            if name in POINT_INPUTS and name in self.cfg.inputs:
+                x = self.norm_points(x)
+                out[name] = augment_points(x, self.cfg, gen) if gen is not None else x
+            elif name in self.cfg.inputs:
+                out[name] = x
+        return out
 
 
 def schedulers(cfg: DecoderConfig):
@@ -125,22 +180,24 @@ def augment_points(points: torch.Tensor, cfg: DecoderConfig, gen: torch.Generato
 def training_loss(model: PointActionDecoder, ddpm, batch: dict, gen: torch.Generator) -> torch.Tensor:
     cfg = model.cfg
     actions = (batch["actions"] - model.action_mean) / model.action_std
-    points = augment_points(model.norm_points(batch["points"]), cfg, gen)
+    inputs = model.norm_inputs({k: batch[k] for k in cfg.inputs}, gen)
     state = model.norm_state(batch["state"])
     noise = torch.randn(actions.shape, generator=gen)
     t = torch.randint(0, cfg.train_steps, (actions.shape[0],), generator=gen)
     noisy = ddpm.add_noise(actions, noise, t)
-    return torch.nn.functional.mse_loss(model(noisy, t, points, state), noise)
+    return torch.nn.functional.mse_loss(model(noisy, t, inputs, state), noise)
 
 
 @torch.no_grad()
-def sample_actions(model: PointActionDecoder, ddim, points: torch.Tensor, state: torch.Tensor,
+def sample_actions(model: PointActionDecoder, ddim, inputs, state: torch.Tensor,
                    gen: torch.Generator) -> torch.Tensor:
-    """DDIM, `infer_steps` steps: (B, T, N, 3) points + (B, S) first-frame state -> (B, T, D) actions."""
+    """DDIM, `infer_steps` steps: inputs ((B, T, N, 3) robot points, or a dict by input name) +
+    (B, S) first-frame state -> (B, T, D) actions."""
     cfg = model.cfg
     ddim.set_timesteps(cfg.infer_steps)
-    p, s = model.norm_points(points), model.norm_state(state)
-    x = torch.randn((points.shape[0], points.shape[1], cfg.action_dim), generator=gen)
+    p, s = model.norm_inputs(inputs), model.norm_state(state)
+    any_input = next(iter(p.values()))
+    x = torch.randn((any_input.shape[0], any_input.shape[1], cfg.action_dim), generator=gen)
     for t in ddim.timesteps:
         eps = model(x, t.expand(x.shape[0]), p, s)
         x = ddim.step(eps, t, x).prev_sample
@@ -158,27 +215,76 @@ def load_decoder(directory: Path) -> PointActionDecoder:
     return model
 
 
-def dataset_from_demos(root: Path, n_points: int, frames: int = 49) -> dict:
-    """Decoder training data from a recorded demo set: ground-truth robot points per frame (the
-    simulator's robot mask on the XYZ pointmap, FPS to n_points), ee_pose actions at the same 49
-    frames, and the first-frame robot state."""
-    import pandas as pd
+def dataset_from_demos(root: Path, inputs: tuple[str, ...] = ("robot",), n_points: int = 64,
+                       frames: int = 49, stride: int = 2) -> dict:
+    """Decoder training data from a recorded demo set, in the chunk's time base: frame j is control
+    step j * stride (the last frame repeats once the episode has ended: the robot holds), action j is
+    the ee_pose target of steps j * stride ... j * stride + stride - 1. Inputs from the ground truth:
+    robot points (the simulator's robot mask on the XYZ pointmap, FPS to n_points), scene points (FPS
+    over every valid pixel), RGB frames."""
+    from tasks.chunks import demo_chunks
 
+    out: dict[str, list] = {k: [] for k in ("actions", "state", *inputs)}
+    for ep in demo_chunks(root, frames=frames, stride=stride):
+        out["actions"].append(ep["ee_pose"])
+        out["state"].append(ep["state"][0])
+        for name, x in frame_inputs(ep, inputs, n_points, seed=ep["episode_index"] * 1000).items():
+            out[name].append(x)
+    return {k: np.stack(v).astype(np.float32) if k != "rgb" else np.stack(v) for k, v in out.items()}
+
+
+def frame_inputs(frames: dict, inputs: tuple[str, ...], n_points: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """A clip's decoder inputs: {"robot": (T, n, 3), "scene": (T, n, 3), "rgb": (T, 3, H, W) float in
+    [-1, 1]} from its "xyz" (T, H, W, 3), "robot_mask" (T, H, W) and "rgb" (T, H, W, 3) uint8 (and
+    "valid" (T, H, W), pixels with a depth return, when known). A frame whose robot mask is empty
+    borrows the nearest frame's robot points (a segmenter can miss the robot in a blurry frame)."""
     from methods.common.fps import farthest_point_sample
-    from tasks.demos import read_episode
-    from tasks.importers import LeRobotV3
 
-    ds = LeRobotV3(root)
-    data = pd.read_parquet(Path(root) / ds.info["data_path"].format(chunk_index=0, file_index=0))
-    points, actions, states = [], [], []
-    for e in ds.episodes["episode_index"]:
-        ep = read_episode(root, int(e), frames=frames)
-        ee = np.array(data[data["episode_index"] == e].sort_values("frame_index")["action.ee_pose"].tolist(),
-                      np.float32)[ep["indices"]]
-        pts = [farthest_point_sample(x[m], n_points, seed=int(e) * 1000 + i)
-               for i, (x, m) in enumerate(zip(ep["xyz"], ep["robot_mask"]))]
-        points.append(np.stack(pts))
-        actions.append(ee)
-        states.append(ep["state"][0])
-    return {"points": np.stack(points).astype(np.float32), "actions": np.stack(actions),
-            "state": np.stack(states).astype(np.float32)}
+    out = {}
+    xyz = frames.get("xyz")
+    if "robot" in inputs:
+        masks = frames["robot_mask"]
+        have = [i for i in range(len(masks)) if masks[i].any()]
+        pts = []
+        for i in range(len(masks)):
+            j = min(have, key=lambda k: abs(k - i)) if have else None
+            pts.append(farthest_point_sample(xyz[j][masks[j]], n_points, seed + i) if j is not None
+                       else np.zeros((n_points, 3), np.float32))
+        out["robot"] = np.stack(pts)
+    if "scene" in inputs:
+        valid = frames.get("valid")
+        out["scene"] = np.stack([farthest_point_sample(x[valid[i]] if valid is not None else x, n_points, seed + i)
+                                 for i, x in enumerate(xyz)])
+    if "rgb" in inputs:
+        rgb = np.asarray(frames["rgb"], np.float32)
+        while rgb.shape[1] > 32 and rgb.shape[1] % 2 == 0 and rgb.shape[2] % 2 == 0:  # 2x2 means down to 32 px:
+            rgb = rgb.reshape(rgb.shape[0], rgb.shape[1] // 2, 2, rgb.shape[2] // 2, 2, 3).mean((2, 4))  # CPU cost
+        out["rgb"] = rgb.transpose(0, 3, 1, 2) / 127.5 - 1.0
+    return out
+
+
+def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int = 16, seed: int = 0) -> list[float]:
+    """Fit normalisation on `data` (numpy arrays: "actions", "state" and each input), then train.
+    Returns the loss per step."""
+    cfg = model.cfg
+    pts = [data[k] for k in cfg.inputs if k in POINT_INPUTS]
+    model.fit_normalisation(data["actions"], data["state"],
+                            np.concatenate([p.reshape(-1, 3) for p in pts]) if pts else np.zeros((1, 3), np.float32))
+    tensors = {k: torch.as_tensor(v) for k, v in data.items()}
+    ddpm, _ = schedulers(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps))
+    gen = torch.Generator().manual_seed(seed)
+    n = len(tensors["actions"])
+    losses = []
+    model.train()
+    for _ in range(steps):
+        idx = torch.randint(0, n, (min(batch, n),), generator=gen)
+        loss = training_loss(model, ddpm, {k: v[idx] for k, v in tensors.items()}, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(loss.item())
+    model.eval()
+    return losses

@@ -128,7 +128,7 @@ class LearnedSegmenter:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(loss.item())
         self.net.eval()
         return losses
 

@@ -79,16 +79,21 @@ class ModalityPatchEmbed(nn.Module):
         return y + emb[None, :, None, None, :]
 
 
+def make_backbone(cfg: VideoModelConfig):
+    """The plain (RGB-only) Wan transformer: what stage 1 pretrains and JointVideoDiT then wraps."""
+    from diffusers import WanTransformer3DModel
+
+    return WanTransformer3DModel(
+        patch_size=(1, 2, 2), num_attention_heads=cfg.heads, attention_head_dim=cfg.head_dim,
+        in_channels=cfg.latent_channels, out_channels=cfg.latent_channels, text_dim=cfg.text_dim,
+        freq_dim=cfg.freq_dim, ffn_dim=cfg.ffn_dim, num_layers=cfg.layers)
+
+
 class JointVideoDiT(nn.Module):
     def __init__(self, cfg: VideoModelConfig, transformer=None) -> None:
         super().__init__()
-        from diffusers import WanTransformer3DModel
-
         self.cfg = cfg
-        self.transformer = transformer or WanTransformer3DModel(
-            patch_size=(1, 2, 2), num_attention_heads=cfg.heads, attention_head_dim=cfg.head_dim,
-            in_channels=cfg.latent_channels, out_channels=cfg.latent_channels, text_dim=cfg.text_dim,
-            freq_dim=cfg.freq_dim, ffn_dim=cfg.ffn_dim, num_layers=cfg.layers)
+        self.transformer = transformer or make_backbone(cfg)
         t = self.transformer
         t.rope = SameRoPE(t.rope)
         t.patch_embedding = ModalityPatchEmbed(t.patch_embedding, cfg.heads * cfg.head_dim)
@@ -111,25 +116,48 @@ class JointVideoDiT(nn.Module):
         return out[..., : z_rgb.shape[-1]], out[..., z_rgb.shape[-1]:]
 
 
+def diffusion_forcing_levels(b: int, f: int, p_clean_history: float, gen: torch.Generator):
+    """Per-frame noise levels tau in [0, 1] (B, F) and the history mask: a random split into history
+    (at least one frame) and future, the history with its own level (clean with p_clean_history)."""
+    hist = torch.randint(1, f, (b,), generator=gen)
+    is_hist = torch.arange(f)[None] < hist[:, None]
+    tau_future = torch.rand(b, 1, generator=gen)
+    tau_hist = torch.rand(b, 1, generator=gen) * (torch.rand(b, 1, generator=gen) >= p_clean_history)
+    return torch.where(is_hist, tau_hist, tau_future), is_hist
+
+
+def _future_mse(v: torch.Tensor, target: torch.Tensor, is_hist: torch.Tensor) -> torch.Tensor:
+    err = (v - target) ** 2
+    future = (~is_hist)[:, None, :, None, None].float()
+    return (err * future).sum() / (future.sum() * err.shape[1] * err.shape[3] * err.shape[4])
+
+
 def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.Tensor, text: torch.Tensor,
                        gen: torch.Generator) -> torch.Tensor:
     """Flow matching with a Diffusion-Forcing history/future split over latent frames."""
     b, _, f = z_rgb.shape[:3]
     z = torch.cat([z_rgb, z_xyz], dim=-1)
-    hist = torch.randint(1, f, (b,), generator=gen)  # at least one history and one future frame
-    frame = torch.arange(f)[None]
-    is_hist = frame < hist[:, None]
-    tau_future = torch.rand(b, 1, generator=gen)
-    tau_hist = torch.rand(b, 1, generator=gen) * (torch.rand(b, 1, generator=gen) >= model.cfg.p_clean_history)
-    tau = torch.where(is_hist, tau_hist, tau_future)  # (B, F)
+    tau, is_hist = diffusion_forcing_levels(b, f, model.cfg.p_clean_history, gen)
     eps = torch.randn(z.shape, generator=gen)
     tt = tau[:, None, :, None, None]
     noisy = (1 - tt) * z + tt * eps
     w = z_rgb.shape[-1]
     v_rgb, v_xyz = model(noisy[..., :w], noisy[..., w:], tau * 1000, text)
-    err = (torch.cat([v_rgb, v_xyz], dim=-1) - (eps - z)) ** 2
-    future = (~is_hist)[:, None, :, None, None].float()
-    return (err * future).sum() / (future.sum() * err.shape[1] * err.shape[3] * err.shape[4])
+    return _future_mse(torch.cat([v_rgb, v_xyz], dim=-1), eps - z, is_hist)
+
+
+def rgb_flow_matching_loss(backbone, z: torch.Tensor, text: torch.Tensor, gen: torch.Generator,
+                           p_clean_history: float = 0.5) -> torch.Tensor:
+    """Stage 1 (standing in for LVP's video pretraining): the same objective on RGB latents alone,
+    through the plain backbone."""
+    b, _, f, h, w = z.shape
+    tau, is_hist = diffusion_forcing_levels(b, f, p_clean_history, gen)
+    eps = torch.randn(z.shape, generator=gen)
+    tt = tau[:, None, :, None, None]
+    p_t, p_h, p_w = backbone.config.patch_size
+    timestep = (tau * 1000).repeat_interleave((h // p_h) * (w // p_w), dim=1)
+    v = backbone((1 - tt) * z + tt * eps, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
+    return _future_mse(v, eps - z, is_hist)
 
 
 def add_lora(model: JointVideoDiT, rank: int = 128, alpha: int = 64, dropout: float = 0.0) -> list[str]:

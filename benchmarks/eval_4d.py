@@ -1,0 +1,83 @@
+"""How good are PointAction's predicted pointmaps? Chamfer-L1 and AbsRel of the generated XYZ against
+the ground-truth pointmaps of held-out expert episodes (test seeds, never trained on), next to the
+persistence baseline that predicts the first frame's pointmap for every future frame.
+
+    python benchmarks/eval_4d.py --run results/runs/ablation-small-XXXX --task robosuite/Lift \
+        --seeds 100000 10 --out results/4d/ablation-small-lift.json
+
+Scored over the 48 generated frames (frame 0 is the given observation), on every valid pixel and
+on the robot's pixels alone (the ground-truth robot mask), with 2048 points per frame for Chamfer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def world_model_of(run_dir: Path, task: str) -> tuple[Path, tuple[int, int]]:
+    for trained in sorted(Path(run_dir).glob("artifacts/train-*/trained.json")):
+        meta = json.loads(trained.read_text())
+        parts = json.loads((trained.parent / "components.json").read_text())["parts"]
+        if meta["task"] == task and "world" in parts:
+            return Path(parts["world"]), tuple(meta["image_size"])
+    raise SystemExit(f"{run_dir}: no trained world model for {task!r} (run a suite with a generated variant first)")
+
+
+def main(argv=None) -> int:
+    from harness.catalog import TASKS
+    from harness.metrics4d import persistence_baseline, rollout_metrics
+    from methods.pointaction.world_model import PointWorldModel
+    from tasks.base import TaskOptions
+    from tasks.chunks import expert_chunk
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", required=True, type=Path)
+    ap.add_argument("--task", required=True)
+    ap.add_argument("--seeds", nargs=2, type=int, default=[100000, 10], metavar=("FIRST", "COUNT"))
+    ap.add_argument("--out", type=Path)
+    a = ap.parse_args(argv)
+
+    wm_dir, size = world_model_of(a.run, a.task)
+    wm = PointWorldModel.load(wm_dir)
+    cls = TASKS.get(a.task)
+    task = cls(TaskOptions(render=True, image_size=size, regime=cls.regimes[0]))
+    rows = []
+    for seed in range(a.seeds[0], a.seeds[0] + a.seeds[1]):
+        gt = expert_chunk(task, seed)
+        t = time.perf_counter()
+        _, xyz = wm.generate(gt["rgb"][0], gt["xyz"][0], cls.instruction, len(gt["xyz"]), seed)
+        gen_s = time.perf_counter() - t
+        w2c = gt["camera"].world2cam
+        row = {"seed": seed, "gen_s": round(gen_s, 3)}
+        for name, pred in (("model", xyz), ("persistence", persistence_baseline(gt["xyz"]))):
+            for region, mask in (("all", None), ("robot", gt["robot_mask"])):
+                m = rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=mask, seed=seed)
+                row[f"{name}/{region}/chamfer_l1"] = m["chamfer_l1"]
+                row[f"{name}/{region}/abs_rel"] = m["abs_rel"]
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr)
+    task.close()
+    keys = [k for k in rows[0] if "/" in k]
+    summary = {"task": a.task, "run": str(a.run), "world_model": str(wm_dir), "seeds": a.seeds,
+               "frames": 49, "image_size": list(size), "mean": {k: float(np.nanmean([r[k] for r in rows])) for k in keys},
+               "gen_s_mean": float(np.mean([r["gen_s"] for r in rows])), "episodes": rows,
+               "note": "world model: " + PointWorldModel.name}
+    text = json.dumps(summary, indent=2)
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text + "\n")
+    for k in keys:
+        print(f"{k:40s} {summary['mean'][k]:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,30 @@
+# The decoder-input ablation (paper Table "Ablation on action decoder inputs"): one PointAction
+# config per row, each trained per task on demos of the training seeds, evaluated on the seen tasks
+# in ID and OOD-Env. oracle-4d (the expert's ground-truth future robot points, same seed) is the
+# decoder's ceiling, not a row of the paper.
+name: ablation
+version: 1
+description: PointAction decoder-input variants (+ the oracle-4d ceiling) on seen tasks
+capability: policy
+tasks: [sim15/seen]
+regimes: [id, ood-env]
+methods:
+  - {method: pointaction, label: RGB Only, variant: rgb, config: {variant: rgb}}
+  - {method: pointaction, label: RGB + XYZ (Robot Only), variant: rgb+xyz-robot, config: {variant: rgb+xyz-robot}}
+  - {method: pointaction, label: XYZ Only -- Full Scene, variant: xyz-scene, config: {variant: xyz-scene}}
+  - {method: pointaction, label: XYZ Only -- Robot + Scene, variant: xyz-robot+scene, config: {variant: xyz-robot+scene}}
+  - {method: pointaction, label: XYZ Only -- Robot Only (post-hoc depth; stand-in for DA3), variant: xyz-robot-da3,
+     config: {variant: xyz-robot-da3}}
+  - {method: pointaction, label: XYZ Only -- Robot Only (Ours), variant: xyz-robot, config: {variant: xyz-robot}}
+  - {method: pointaction, label: Oracle 4D (expert future points), variant: oracle-4d, config: {variant: oracle-4d}}
+episodes: 100
+image_size: [64, 64]
+seeds: {train_start: 0, test_start: 100000}
+default_profile: small
+profiles:
+  # minutes on a 2-core CPU: one task, tiny models trained on 6 demos, 2 episodes per variant
+  ci: {tasks: [robosuite/Lift], regimes: [id], episodes: 2, demos: 6, model: tiny}
+  # about an hour on a 2-core CPU: three short seen tasks, both regimes
+  small: {tasks: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift], episodes: 10, demos: 40, model: small}
+  # the paper's protocol: every seen task, 100 episodes per regime, paper-size models (a GPU cluster)
+  paper: {episodes: 100, demos: 100, model: paper, image_size: [128, 128]}

@@ -1,0 +1,136 @@
+"""Training units: a method that learns (`needs_training`) is fitted once per (config, task) on demos
+recorded from the suite's training seeds, before its evaluation units run.
+
+    CACHE/demos/<task>-<hash>/                  LeRobot v3 demos, keyed by what makes them
+    CACHE/components/<kind>-<hash>/             trained parts, keyed by what makes them (shared
+                                                between configs, variants and runs)
+    RUN/artifacts/train-<train_id>/trained.json  the checkpoint; trained.json is written last
+CACHE is results/cache by default (`harness run --cache-dir`); deleting it costs only time.
+
+Every folder is named by a hash of its content's identity and is written under a temporary name,
+then renamed, so an interrupted run resumes without reusing anything half-written, and nothing
+depends on which worker made it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from harness.units import EvalUnit, short_hash
+
+
+@dataclass(frozen=True)
+class TrainUnit:
+    train_id: str
+    method: str
+    label: str
+    config: dict
+    config_hash: str
+    task: str
+    task_version: int
+    image_size: tuple[int, int]
+    train_seeds: tuple[int, int]  # (first, count)
+
+    def folder(self, run_dir: Path) -> Path:
+        return Path(run_dir) / "artifacts" / f"train-{self.train_id}"
+
+
+@dataclass(frozen=True)
+class TrainRequest:
+    """What `Method.fit` receives."""
+
+    task: str  # registry name
+    demos: Path  # a LeRobot v3 folder recorded from the training seeds
+    out: Path  # where the checkpoint goes (`Method.load` reads it back)
+    cache: Path  # content-addressed folder for parts several configs share
+    image_size: tuple[int, int]
+    seed: int  # the first training seed: every random draw of training derives from it
+    log: Callable[[str], None] = print
+
+
+def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
+    """One training unit per (method config, task) among the evaluation units that need one."""
+    out: dict[str, TrainUnit] = {}
+    for u in units:
+        if u.train_seeds is None:
+            continue
+        ident = {"method": u.method, "config": u.config, "task": u.task, "task_version": u.task_version,
+                 "image_size": list(u.image_size), "train_seeds": list(u.train_seeds)}
+        tid = short_hash(ident, 20)
+        out.setdefault(tid, TrainUnit(tid, u.method, u.label, u.config, u.config_hash, u.task, u.task_version,
+                                      tuple(u.image_size), tuple(u.train_seeds)))
+    return list(out.values())
+
+
+def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
+    """Build a folder under a temporary name and rename it into place (a crash leaves no half)."""
+    final = Path(final)
+    if final.exists():
+        return final
+    tmp = final.with_name(final.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)  # left by an interrupted run: start it again
+    tmp.mkdir(parents=True)
+    build(tmp)
+    tmp.rename(final)
+    return final
+
+
+# Bump when a change to how demos or parts are made makes cached ones stale.
+CACHE_VERSION = 1
+
+
+def ensure_demos(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int], image_size: tuple[int, int],
+                 log: Callable[[str], None]) -> Path:
+    from tasks.demos import DemoConfig, record_demos
+
+    key = short_hash({"task": task, "version": task_version, "seeds": list(seeds), "image_size": list(image_size),
+                      "cache": CACHE_VERSION}, 12)
+    final = Path(cache_dir) / "demos" / f"{task.replace('/', '-')}-{key}"
+
+    def build(tmp: Path) -> None:
+        shutil.rmtree(tmp)  # record_demos creates its own folder
+        stats = record_demos(DemoConfig(task=task, n=seeds[1], seed_start=seeds[0], image_size=tuple(image_size)),
+                             tmp, progress=log)
+        log(f"[demos {task}] {stats['episodes']} demos, {stats['failures']} expert failures, "
+            f"{stats['wall_s']:.0f} s")
+
+    return atomic_dir(final, build)
+
+
+def is_trained(unit: TrainUnit, run_dir: Path) -> bool:
+    return (unit.folder(run_dir) / "trained.json").is_file()
+
+
+def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], None] = print) -> Path:
+    """Fit the method for one (config, task), unless its checkpoint is already complete."""
+    from harness.catalog import METHODS
+
+    folder = unit.folder(run_dir)
+    if is_trained(unit, run_dir):
+        return folder
+    t0 = time.perf_counter()
+    demos = ensure_demos(cache_dir, unit.task, unit.task_version, unit.train_seeds, unit.image_size, log)
+    t_demos = time.perf_counter() - t0
+    cls = METHODS.get(unit.method)
+    method = cls(cls.Config(**unit.config))
+
+    def build(tmp: Path) -> None:
+        timings = method.fit(TrainRequest(task=unit.task, demos=demos, out=tmp,
+                                          cache=Path(cache_dir) / "components",
+                                          image_size=unit.image_size, seed=unit.train_seeds[0], log=log)) or {}
+        (tmp / "trained.json").write_text(json.dumps({
+            "train_id": unit.train_id, "method": unit.method, "label": unit.label, "task": unit.task,
+            "config": unit.config, "train_seeds": list(unit.train_seeds), "image_size": list(unit.image_size),
+            "demos": str(demos),
+            "demos_s": round(t_demos, 2), "fit_s": round(time.perf_counter() - t0 - t_demos, 2),
+            "timings": timings, "finished_at": round(time.time(), 3)}, indent=2, default=str))
+
+    if folder.exists() and not is_trained(unit, run_dir):
+        shutil.rmtree(folder)
+    return atomic_dir(folder, build)

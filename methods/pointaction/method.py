@@ -1,0 +1,386 @@
+"""`pointaction`: the paper's method behind the harness API, with the decoder-input ablation as
+variants of one config.
+
+A policy plans a 49-step ee_pose chunk from the newest observation: the video-to-point model
+generates 49 RGB + XYZ frames, the robot is found in them (learned segmenter, standing in for SAM
+3), its points are sampled (FPS) and the decoder turns them into actions. Open loop (the paper)
+executes one chunk and then holds its last pose; closed loop (`replan_every: K`) plans again from
+the newest observation every K chunk steps.
+
+Variants (the ablation's rows) change only the decoder's input and where it comes from:
+    rgb               generated RGB frames
+    rgb+xyz-robot     generated RGB + generated robot points
+    xyz-scene         generated XYZ, every pixel
+    xyz-robot+scene   generated robot points and scene points, two encoders
+    xyz-robot-da3     robot points from a monocular depth network run on the generated RGB
+                      (trained here on simulator RGB-D: a stand-in for Depth-Anything-3)
+    xyz-robot         generated robot points (the paper's method)
+    oracle-4d         the ground-truth future robot points of the expert's run from the same seed:
+                      the decoder's ceiling, not a method
+Training (per task, on demos of the training seeds): the decoder on ground-truth inputs of the
+demos, the world model in two stages, the segmenter and the depth network on the demos' frames.
+Parts several variants share are trained once (content-addressed under the run's components/).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from harness.api import POLICY, WORLD_MODEL, ActionChunk, Method, Observation, Rollout4D, TaskSpec
+from harness.training import CACHE_VERSION
+from harness.units import short_hash
+from methods.pointaction import action_space
+from tasks.control import EE_CONTROL, STEPS_PER_CHUNK_STEP
+from tasks.importers import PAPER_FRAMES
+
+
+@dataclass(frozen=True)
+class Variant:
+    inputs: tuple[str, ...]
+    source: str = "generated"  # "generated" | "oracle"
+    depth: str = "model"  # "model": the 4D model's own XYZ | "posthoc": depth network on generated RGB
+
+
+VARIANTS = {
+    "rgb": Variant(("rgb",)),
+    "rgb+xyz-robot": Variant(("rgb", "robot")),
+    "xyz-scene": Variant(("scene",)),
+    "xyz-robot+scene": Variant(("robot", "scene")),
+    "xyz-robot-da3": Variant(("robot",), depth="posthoc"),
+    "xyz-robot": Variant(("robot",)),
+    "oracle-4d": Variant(("robot",), source="oracle"),
+}
+
+# Component sizes and training budgets per profile size.
+BUDGETS = {
+    "tiny": dict(decoder=dict(preset="tiny", steps=300, batch=8),
+                 world=dict(preset="tiny", codec_steps=60, rgb_steps=40, joint_steps=40, spatial_factor=8,
+                            latent_channels=16),
+                 segmenter=dict(preset="tiny", steps=80), depth=dict(preset="tiny", steps=80)),
+    "small": dict(decoder=dict(preset="small", steps=800, batch=16, n_points=64),
+                  world=dict(preset="small", codec_channels=16, codec_steps=200, rgb_steps=300, joint_steps=300,
+                             spatial_factor=8, latent_channels=16),
+                  segmenter=dict(preset="small", steps=300), depth=dict(preset="small", steps=300)),
+    "paper": dict(decoder=dict(preset="paper", steps=100_000, batch=128),
+                  world=dict(preset="paper", spatial_factor=8, latent_channels=16),
+                  segmenter=dict(preset="paper", steps=20_000), depth=dict(preset="paper", steps=20_000)),
+}
+
+
+@dataclass(frozen=True)
+class PointActionConfig:
+    model: str = "tiny"  # component sizes and budgets: tiny | small | paper
+    variant: str = "xyz-robot"
+    demos: int = 8  # demos per task (the suite profile's `demos`)
+    replan_every: int = 0  # 0: open loop, one chunk (the paper); K: plan again every K chunk steps
+    hold_rows: int = 10  # after an open-loop chunk: rows of its last pose per further call
+    frames: int = PAPER_FRAMES
+    stride: int = STEPS_PER_CHUNK_STEP
+    segmenter: str = "learned"  # "learned" (stand-in for SAM 3) | "sam3" (where its weights exist)
+    text_encoder: str = "hashed"
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            import difflib
+
+            near = difflib.get_close_matches(self.variant, list(VARIANTS), n=1)
+            raise ValueError(f"pointaction variant {self.variant!r} is unknown"
+                             + (f"; did you mean {near[0]!r}?" if near else "") + f" (variants: {list(VARIANTS)})")
+        if self.model not in BUDGETS:
+            raise ValueError(f"pointaction model {self.model!r}: choose one of {sorted(BUDGETS)}")
+        if self.replan_every < 0 or self.replan_every > self.frames:
+            raise ValueError(f"replan_every {self.replan_every}: 0 (open loop) or 1..{self.frames} chunk steps")
+        if self.segmenter not in ("learned", "sam3"):
+            raise ValueError(f"segmenter {self.segmenter!r}: 'learned' or 'sam3'")
+
+
+class PointActionMethod(Method):
+    name = "pointaction"
+    Config = PointActionConfig
+    capabilities = frozenset({POLICY, WORLD_MODEL})
+    needs_images = True
+    needs_training = True
+
+    def __init__(self, config: PointActionConfig | None = None) -> None:
+        super().__init__(config)
+        self.parts: dict = {}
+        self.rollout_cache: Path | None = None
+        self.shadow: dict = {}  # the oracle's rendered copies of tasks (simulators, not episode state)
+
+    @property
+    def variant(self) -> Variant:
+        return VARIANTS[self.config.variant]
+
+    @classmethod
+    def unsupported_reason(cls, task_cls: type) -> str | None:
+        if getattr(task_cls, "expert", None) is None:
+            return "no scripted expert to record training demos from"
+        return None
+
+    # -- training --------------------------------------------------------------------------
+    def fit(self, request) -> dict:
+        from tasks.chunks import demo_chunks
+
+        cfg, v = self.config, self.variant
+        budget = BUDGETS[cfg.model]
+        t0 = time.perf_counter()
+        clips = list(demo_chunks(request.demos, cfg.frames, cfg.stride))
+        instruction = _instruction(request.demos)
+        timings = {"load_demos_s": round(time.perf_counter() - t0, 2)}
+        demos_id = Path(request.demos).name
+        paths = {}
+
+        def part(kind: str, spec: dict, build) -> Path:
+            key = short_hash({"kind": kind, "spec": spec, "demos": demos_id, "seed": request.seed,
+                              "cache": CACHE_VERSION}, 12)
+            folder = Path(request.cache) / f"{kind}-{key}"
+            from harness.training import atomic_dir  # noqa: I001
+
+            if not folder.exists():
+                t = time.perf_counter()
+                request.log(f"[pointaction {request.task}] training {kind} ({spec})")
+                atomic_dir(folder, build)
+                timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
+            paths[kind] = str(folder.resolve())
+            return folder
+
+        dec_spec = {**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames, "stride": cfg.stride}
+        part("decoder", dec_spec, lambda d: _train_decoder(clips, dec_spec, request.seed, d, request.log))
+        if v.source == "generated":
+            wspec = {**budget["world"], "text_encoder": cfg.text_encoder}
+            part("world", wspec, lambda d: _train_world(clips, instruction, wspec, request.seed, d, request.log))
+            if "robot" in v.inputs and cfg.segmenter == "learned":
+                part("segmenter", budget["segmenter"],
+                     lambda d: _train_segmenter(clips, budget["segmenter"], request.seed, d, request.log))
+            if v.depth == "posthoc":
+                part("depth", budget["depth"], lambda d: _train_depth(clips, budget["depth"], request.seed, d,
+                                                                       request.log))
+        Path(request.out).mkdir(parents=True, exist_ok=True)
+        (Path(request.out) / "components.json").write_text(json.dumps(
+            {"variant": cfg.variant, "parts": paths, "instruction": instruction}, indent=2))
+        return timings
+
+    def load(self, directory: Path) -> None:
+        from methods.pointaction.decoder import load_decoder
+
+        meta = json.loads((Path(directory) / "components.json").read_text())
+        parts = meta["parts"]
+        self.parts = {"decoder": load_decoder(Path(parts["decoder"]))}
+        if "world" in parts:
+            from methods.pointaction.world_model import PointWorldModel
+
+            self.parts["world"] = PointWorldModel.load(Path(parts["world"]))
+            self.rollout_cache = Path(parts["world"]) / "rollouts"
+        if "segmenter" in parts:
+            from methods.pointaction.segmenter import LearnedSegmenter
+
+            self.parts["segmenter"] = LearnedSegmenter.load(Path(parts["segmenter"]))
+        elif self.config.segmenter == "sam3" and self.variant.source == "generated":
+            from methods.pointaction.segmenter import SAM3Segmenter
+
+            self.parts["segmenter"] = SAM3Segmenter()
+        if "depth" in parts:
+            from methods.pointaction.depth_net import LearnedDepth
+
+            self.parts["depth"] = LearnedDepth.load(Path(parts["depth"]))
+
+    # -- acting ----------------------------------------------------------------------------
+    def policy(self, task: TaskSpec, seed: int):
+        if "decoder" not in self.parts:
+            raise RuntimeError("pointaction has no trained parts: run it through a suite with `demos`, "
+                               "or call load(checkpoint) first")
+        return PointActionPolicy(self, task, seed)
+
+    def world_model(self):
+        if "world" not in self.parts:
+            raise RuntimeError(f"variant {self.config.variant!r} has no world model (the oracle reads the expert)")
+        return _WorldModelView(self)
+
+    def generate(self, obs: Observation, instruction: str, seed: int) -> dict:
+        """The 4D rollout from `obs` (cached on disk by its inputs: every variant of a run that shares
+        the world model shares the rollout of a seed)."""
+        wm = self.parts["world"]
+        key = hashlib.sha256(obs.rgb.tobytes() + np.nan_to_num(obs.xyz).tobytes()
+                             + f"{instruction}|{seed}|{self.config.frames}".encode()).hexdigest()[:24]
+        path = self.rollout_cache / f"{key}.npz" if self.rollout_cache else None
+        if path is not None and path.is_file():
+            with np.load(path) as z:
+                return {"rgb": z["rgb"], "xyz": z["xyz"], "gen_s": 0.0, "cached": True}
+        t = time.perf_counter()
+        rgb, xyz = wm.generate(obs.rgb, obs.xyz, instruction, self.config.frames, seed)
+        out = {"rgb": rgb, "xyz": xyz, "gen_s": time.perf_counter() - t, "cached": False}
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+            np.savez(tmp, rgb=rgb, xyz=xyz)
+            os.replace(tmp, path)  # atomic: parallel workers may write the same key
+        return out
+
+    def oracle_frames(self, task: TaskSpec, seed: int, start: int, image_size) -> dict:
+        from harness.catalog import TASKS
+        from tasks.base import TaskOptions
+        from tasks.chunks import expert_chunk
+
+        key = (task.name, tuple(image_size))
+        if key not in self.shadow:
+            cls = TASKS.get(task.name)
+            # Geometry does not depend on the appearance regime (tests/test_regimes.py), so the
+            # task's first regime serves every regime.
+            self.shadow[key] = cls(TaskOptions(render=True, image_size=tuple(image_size), regime=cls.regimes[0]))
+        return expert_chunk(self.shadow[key], seed, self.config.frames, self.config.stride, start=start)
+
+
+class _WorldModelView:
+    def __init__(self, method: PointActionMethod) -> None:
+        self.method = method
+
+    def generate(self, obs: Observation, instruction: str, horizon: int, seed: int) -> Rollout4D:
+        out = self.method.generate(obs, instruction, seed)
+        return Rollout4D(rgb=out["rgb"][:horizon], xyz=out["xyz"][:horizon])
+
+
+class PointActionPolicy:
+    """Per-episode state: the chunk plan and counters; the trained parts are read-only."""
+
+    def __init__(self, method: PointActionMethod, task: TaskSpec, seed: int) -> None:
+        self.m, self.task, self.seed = method, task, seed
+        self.cfg = method.config
+        self.plans, self.rows_done, self.last = 0, 0, None
+        self.info = {"gen_s": 0.0, "segment_s": 0.0, "depth_s": 0.0, "decode_s": 0.0, "oracle_s": 0.0,
+                     "empty_mask_frames": 0, "cached_rollouts": 0}
+
+    def reset(self, obs: Observation) -> None:
+        if obs.rgb is None:
+            raise ValueError("pointaction needs rendered observations (rgb, xyz, camera)")
+
+    def act(self, obs: Observation) -> ActionChunk:
+        k = self.cfg.replan_every
+        dt = self.task.control_dt * self.cfg.stride
+        if self.last is not None and k == 0:
+            return ActionChunk(np.repeat(self.last[-1:], self.cfg.hold_rows, 0), EE_CONTROL, dt)
+        rows = self._plan(obs)
+        rows = rows[:k] if k else rows
+        self.last = rows
+        self.rows_done += len(rows)
+        return ActionChunk(rows, EE_CONTROL, dt)
+
+    def _plan(self, obs: Observation) -> np.ndarray:
+        from methods.pointaction.decoder import frame_inputs, sample_actions, schedulers
+
+        m, v = self.m, self.m.variant
+        decoder = m.parts["decoder"]
+        t = time.perf_counter()
+        if v.source == "oracle":
+            frames = m.oracle_frames(self.task, self.seed, self.rows_done * self.cfg.stride, obs.rgb.shape[:2])
+            self.info["oracle_s"] += time.perf_counter() - t
+        else:
+            gen = m.generate(obs, self.task.instruction, self.seed * 1000 + self.plans)
+            self.info["gen_s"] += gen["gen_s"]
+            self.info["cached_rollouts"] += int(gen["cached"])
+            frames = {"rgb": gen["rgb"], "xyz": gen["xyz"]}
+            if v.depth == "posthoc":
+                from tasks.pointmaps import depth_to_xyz
+
+                t = time.perf_counter()
+                depth = m.parts["depth"].predict(gen["rgb"])
+                frames["xyz"] = np.stack([depth_to_xyz(d, obs.camera) for d in depth])
+                self.info["depth_s"] += time.perf_counter() - t
+            if "robot" in v.inputs:
+                t = time.perf_counter()
+                frames["robot_mask"] = m.parts["segmenter"].segment(gen["rgb"])
+                self.info["segment_s"] += time.perf_counter() - t
+                self.info["empty_mask_frames"] += int((~frames["robot_mask"].any((1, 2))).sum())
+        t = time.perf_counter()
+        feeds = frame_inputs(frames, v.inputs, decoder.cfg.n_points, seed=self.seed)
+        feeds = {k: torch.as_tensor(x)[None] for k, x in feeds.items()}
+        _, ddim = schedulers(decoder.cfg)
+        state = torch.as_tensor(np.asarray(obs.proprio, np.float32))[None]
+        out = sample_actions(decoder, ddim, feeds, state, torch.Generator().manual_seed(self.seed * 1000 + self.plans))
+        self.info["decode_s"] += time.perf_counter() - t
+        self.plans += 1
+        return action_space.from_decoder(out[0].numpy())
+
+    def episode_info(self) -> dict:
+        return {**{k: round(v, 3) if isinstance(v, float) else v for k, v in self.info.items()}, "plans": self.plans}
+
+
+# -- training helpers (one per part; each writes its checkpoint into the folder it is given) ----------
+def _instruction(demos: Path) -> str:
+    import pandas as pd
+
+    return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
+
+
+def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+    from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, frame_inputs, save_decoder,
+                                             train_decoder)
+
+    state_dim = clips[0]["state"].shape[-1]
+    cfg = DecoderConfig.preset(spec["preset"], inputs=tuple(spec["inputs"]), action_dim=action_space.DIM,
+                               state_dim=state_dim, chunk=spec["frames"],
+                               **({"n_points": spec["n_points"]} if "n_points" in spec else {}))
+    data: dict[str, list] = {"actions": [], "state": []}
+    for c in clips:
+        data["actions"].append(action_space.to_decoder(c["ee_pose"]))
+        data["state"].append(c["state"][0])
+        for k, x in frame_inputs(c, cfg.inputs, cfg.n_points, seed=seed + c["episode_index"] * 1000).items():
+            data.setdefault(k, []).append(x)
+    data = {k: np.stack(v).astype(np.float32) for k, v in data.items()}
+    torch.manual_seed(seed)
+    model = PointActionDecoder(cfg)
+    t = time.perf_counter()
+    losses = train_decoder(model, data, spec["steps"], spec["batch"], seed)
+    log(f"  decoder {cfg.inputs}: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params, {spec['steps']} "
+        f"steps, loss {np.mean(losses[:20]):.3f} -> {np.mean(losses[-20:]):.3f}, {time.perf_counter() - t:.0f} s")
+    save_decoder(model, folder)
+
+
+def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, folder: Path, log) -> None:
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+
+    over = {k: v for k, v in spec.items() if k != "preset"}
+    wm = PointWorldModel(WorldModelConfig.preset(spec["preset"], **over))
+    rgb = np.stack([c["rgb"] for c in clips])
+    xyz = np.stack([c["xyz"] for c in clips])
+    wm.fit(rgb, xyz, [instruction] * len(clips), seed=seed, log=log)
+    wm.save(folder)
+
+
+def _train_segmenter(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+    from methods.pointaction.segmenter import LearnedSegmenter, SegmenterConfig
+
+    torch.manual_seed(seed)
+    seg = LearnedSegmenter(SegmenterConfig.preset(spec["preset"]))
+    rgb = np.concatenate([c["rgb"] for c in clips])
+    masks = np.concatenate([c["robot_mask"] for c in clips])
+    losses = seg.fit(rgb, masks, steps=spec["steps"], seed=seed)
+    log(f"  segmenter: {len(rgb)} frames, loss {losses[0]:.3f} -> {np.mean(losses[-10:]):.3f}")
+    seg.save(folder)
+
+
+def _train_depth(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+    from methods.pointaction.depth_net import DepthNetConfig, LearnedDepth
+
+    torch.manual_seed(seed)
+    net = LearnedDepth(DepthNetConfig.preset(spec["preset"]))
+    rgb = np.concatenate([c["rgb"] for c in clips])
+    depth = np.concatenate([np.where(c["valid"], _depth_of(c), 0.0) for c in clips]).astype(np.float32)
+    losses = net.fit(rgb, depth, steps=spec["steps"], seed=seed)
+    log(f"  depth network: {len(rgb)} frames, loss {losses[0]:.3f} -> {np.mean(losses[-10:]):.3f}")
+    net.save(folder)
+
+
+def _depth_of(clip: dict) -> np.ndarray:
+    """Depth along the optical axis from a clip's world XYZ and its camera."""
+    w2c = np.linalg.inv(clip["cam2world"])
+    cam = np.nan_to_num(clip["xyz"]) @ w2c[:3, :3].T + w2c[:3, 3]
+    return cam[..., 2]
+

@@ -1,0 +1,237 @@
+"""PointAction's video-to-point model end to end: codec, joint RGB-XYZ DiT, text encoder, statistics.
+
+Training, as in the paper, in two stages on a task's demo clips (49 frames in the chunk time base,
+tasks/chunks.py):
+  1. the latent codec learns RGB and XYZ clips (XYZ normalised as in 4DNeX into [-1, 1] first);
+  2. stage 1: the plain Wan backbone is pretrained on RGB latents alone (standing in for LVP's
+     large-scale video pretraining, which cannot be had here);
+  3. stage 2: the backbone is wrapped as the joint RGB | XYZ model and fine-tuned with LoRA (peft).
+Latents are normalised per channel by statistics of the training set, stored with the checkpoint
+together with the 4DNeX box. Text is dropped for 10 % of training clips, so classifier-free
+guidance on the instruction has an unconditional branch to push against.
+
+XYZ stays in the world frame: the simulator cameras are static, so the first camera's frame (4DNeX's
+choice) is a fixed rigid transform of it, and the decoder reads world-frame points directly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from methods.common.checkpoint import load_weights, preset, save_checkpoint
+from methods.common.codec import LightCodec, LightCodecConfig
+from methods.pointaction.text_encoder import make_text_encoder
+from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
+                                             make_backbone, rgb_flow_matching_loss, sample_joint)
+from tasks.pointmap_pipeline import XYZNorm, fit_4dnex
+
+WM_PRESETS = {
+    "tiny": dict(codec_channels=16, latent_channels=8, codec_steps=150, rgb_steps=120, joint_steps=120,
+                 lora_rank=8, sample_steps=8, batch=4, lr=1e-3),
+    "small": dict(codec_channels=32, latent_channels=8, codec_steps=400, rgb_steps=500, joint_steps=500,
+                  lora_rank=32, sample_steps=16, batch=4, lr=5e-4),
+    # The paper's fine-tune (LoRA rank 128, 40 UniPC steps, CFG 2.5); a GPU cluster's job.
+    "paper": dict(codec_channels=64, latent_channels=16, codec_steps=20000, rgb_steps=20000, joint_steps=20000,
+                  lora_rank=128, sample_steps=40, batch=8, lr=1e-4),
+}
+
+
+@dataclass(frozen=True)
+class WorldModelConfig:
+    model: str = "tiny"
+    codec_channels: int = 16
+    latent_channels: int = 8
+    spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
+    codec_steps: int = 150
+    rgb_steps: int = 120
+    joint_steps: int = 120
+    lora_rank: int = 8
+    sample_steps: int = 8
+    batch: int = 4
+    lr: float = 1e-3
+    cfg_scale: float = 2.5
+    text_dropout: float = 0.1
+    text_encoder: str = "hashed"  # "umt5" with text_encoder_path: Wan's real text encoder
+    text_encoder_path: str = ""
+
+    @classmethod
+    def preset(cls, model: str, **overrides) -> "WorldModelConfig":
+        return preset(cls, WM_PRESETS, model, **overrides)
+
+    def video(self) -> VideoModelConfig:
+        return VideoModelConfig.preset(self.model, latent_channels=self.latent_channels)
+
+    def codec(self) -> LightCodecConfig:
+        return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
+                                spatial_factor=self.spatial_factor)
+
+
+def _video(x: np.ndarray) -> torch.Tensor:
+    """(N, T, H, W, 3) -> (N, 3, T, H, W) float32."""
+    return torch.as_tensor(np.asarray(x, np.float32)).permute(0, 4, 1, 2, 3).contiguous()
+
+
+def rgb_to_unit(rgb: np.ndarray) -> np.ndarray:
+    return np.asarray(rgb, np.float32) / 127.5 - 1.0
+
+
+class PointWorldModel:
+    """Generates a 49-frame RGB + world-frame XYZ clip from the first observation and the instruction."""
+
+    name = "PointAction video-to-point model (tiny Wan-architecture DiT trained here; stand-in for LVP / Wan 2.1 14B)"
+
+    def __init__(self, cfg: WorldModelConfig = WorldModelConfig()) -> None:
+        self.cfg = cfg
+        self.codec = LightCodec(cfg.codec())
+        self.dit = JointVideoDiT(cfg.video(), make_backbone(cfg.video()))
+        self.text = make_text_encoder(cfg.text_encoder, cfg.video().text_dim, cfg.text_encoder_path or None)
+        self.xyz_norm: XYZNorm | None = None
+        self.stats = {"rgb_mean": [0.0] * cfg.latent_channels, "rgb_std": [1.0] * cfg.latent_channels,
+                      "xyz_mean": [0.0] * cfg.latent_channels, "xyz_std": [1.0] * cfg.latent_channels}
+        self.lora = False
+
+    # -- latents ---------------------------------------------------------------------------
+    def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
+        # Pixels without a depth return are NaN in the pointmap; the codec gets the box centre there.
+        return np.nan_to_num(self.xyz_norm.apply(xyz), nan=0.0)
+
+    def _stat(self, name: str) -> torch.Tensor:
+        return torch.tensor(self.stats[name], dtype=torch.float32)[None, :, None, None, None]
+
+    @torch.no_grad()
+    def encode(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, T, H, W, 3) uint8 RGB and world XYZ -> normalised latents (N, C, F, h, w) each."""
+        z_rgb = self.codec.encode(_video(rgb_to_unit(rgb)))
+        z_xyz = self.codec.encode(_video(self._norm_xyz(xyz)))
+        return ((z_rgb - self._stat("rgb_mean")) / self._stat("rgb_std"),
+                (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std"))
+
+    @torch.no_grad()
+    def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        rgb = self.codec.decode(z_rgb * self._stat("rgb_std") + self._stat("rgb_mean"))
+        xyz = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"))
+        rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).astype(np.uint8)
+        return rgb, self.xyz_norm.invert(xyz.permute(0, 2, 3, 4, 1).numpy())
+
+    # -- training --------------------------------------------------------------------------
+    def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print) -> dict:
+        """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip. Returns timings (s) and losses."""
+        cfg, out = self.cfg, {}
+        gen = torch.Generator().manual_seed(seed)
+        torch.manual_seed(seed)
+        self.xyz_norm = fit_4dnex(xyz)
+        t0 = time.perf_counter()
+        # Codec on 9-frame windows (its receptive field is one latent frame, so windows suffice).
+        rgb_u, xyz_u = _video(rgb_to_unit(rgb)), _video(self._norm_xyz(xyz))
+        both = torch.cat([rgb_u, xyz_u])
+        s = cfg.codec().temporal_factor
+        windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in range(0, both.shape[2] - 2 * s, s)], 1).flatten(0, 1)
+        losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed)
+        out["codec_s"], out["codec_loss"] = time.perf_counter() - t0, [losses[0], float(np.mean(losses[-10:]))]
+        log(f"  codec: {cfg.codec_steps} steps, recon mse {losses[0]:.4f} -> {out['codec_loss'][1]:.4f}, "
+            f"{out['codec_s']:.0f} s")
+        with torch.no_grad():
+            z_rgb, z_xyz = self.codec.encode(rgb_u), self.codec.encode(xyz_u)
+        dims = (0, 2, 3, 4)
+        self.stats = {"rgb_mean": z_rgb.mean(dims).tolist(), "rgb_std": z_rgb.std(dims).clamp_min(1e-3).tolist(),
+                      "xyz_mean": z_xyz.mean(dims).tolist(), "xyz_std": z_xyz.std(dims).clamp_min(1e-3).tolist()}
+        z_rgb = (z_rgb - self._stat("rgb_mean")) / self._stat("rgb_std")
+        z_xyz = (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std")
+        text = self.text.encode(list(instructions))
+        null = self.text.null(len(instructions))
+
+        def batches():
+            while True:
+                idx = torch.randint(0, len(z_rgb), (min(cfg.batch, len(z_rgb)),), generator=gen)
+                drop = (torch.rand(len(idx), generator=gen) < cfg.text_dropout)[:, None, None]
+                yield idx, torch.where(drop, null[idx], text[idx])
+
+        # Stage 1: RGB only, plain backbone.
+        backbone = self.dit.transformer
+        t1 = time.perf_counter()
+        losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(),
+                        lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen))
+        out["rgb_s"], out["rgb_loss"] = time.perf_counter() - t1, _ends(losses)
+        log(f"  stage 1 (RGB pretrain): {cfg.rgb_steps} steps, loss {_fmt(losses)}, {out['rgb_s']:.0f} s")
+        # Stage 2: joint RGB | XYZ with LoRA adapters; the backbone stays frozen.
+        trainable = add_lora(self.dit, rank=cfg.lora_rank, alpha=max(1, cfg.lora_rank // 2))
+        self.lora = True
+        params = [p for n, p in self.dit.named_parameters() if n in set(trainable)]
+        t2 = time.perf_counter()
+        losses = _train(params, cfg.lr, cfg.joint_steps, batches(),
+                        lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
+        out["joint_s"], out["joint_loss"] = time.perf_counter() - t2, _ends(losses)
+        log(f"  stage 2 (joint RGB-XYZ, LoRA rank {cfg.lora_rank}): {cfg.joint_steps} steps, loss "
+            f"{_fmt(losses)}, {out['joint_s']:.0f} s")
+        self.dit.eval()
+        return out
+
+    # -- inference -------------------------------------------------------------------------
+    @torch.no_grad()
+    def generate(self, rgb0: np.ndarray, xyz0: np.ndarray, instruction: str, frames: int, seed: int):
+        """First frame (H, W, 3) uint8 + world XYZ -> (frames, H, W, 3) uint8 RGB and world XYZ."""
+        s = self.codec.cfg.temporal_factor
+        z_rgb, z_xyz = self.encode(rgb0[None, None], xyz0[None, None])
+        gen = torch.Generator().manual_seed(seed)
+        text = self.text.encode([instruction])
+        lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text, self.text.null(1),
+                                        steps=self.cfg.sample_steps, cfg_scale=self.cfg.cfg_scale, gen=gen)
+        rgb, xyz = self.decode(lat_rgb, lat_xyz)
+        return rgb[0], xyz[0]
+
+    # -- checkpoints -----------------------------------------------------------------------
+    def save(self, directory: Path) -> None:
+        directory = Path(directory)
+        self.codec.save(directory)
+        save_checkpoint(self.dit, self.cfg.video(), directory, "video_model")
+        n = self.xyz_norm
+        (directory / "world_model.json").write_text(json.dumps({
+            "config": asdict(self.cfg), "lora": self.lora, "latent_stats": self.stats,
+            "xyz_norm": {"low": n.low.tolist(), "high": n.high.tolist(), "centre": n.centre.tolist(),
+                         "scale": n.scale}}, indent=2))
+
+    @classmethod
+    def load(cls, directory: Path) -> "PointWorldModel":
+        directory = Path(directory)
+        meta = json.loads((directory / "world_model.json").read_text())
+        wm = cls(WorldModelConfig(**meta["config"]))
+        wm.codec = LightCodec.load(directory)
+        if meta["lora"]:
+            add_lora(wm.dit, rank=wm.cfg.lora_rank, alpha=max(1, wm.cfg.lora_rank // 2))
+            wm.lora = True
+        load_weights(wm.dit, directory, "video_model")
+        wm.dit.eval()
+        n = meta["xyz_norm"]
+        wm.xyz_norm = XYZNorm(np.array(n["low"]), np.array(n["high"]), np.array(n["centre"]), float(n["scale"]))
+        wm.stats = meta["latent_stats"]
+        return wm
+
+
+def _train(params, lr: float, steps: int, batches, loss_fn) -> list[float]:
+    params = list(params)
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0)
+    losses = []
+    for _, (idx, txt) in zip(range(steps), batches):
+        loss = loss_fn(idx, txt)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        losses.append(loss.item())
+    return losses
+
+
+def _ends(losses: list[float]) -> list[float]:
+    k = max(1, len(losses) // 10)
+    return [float(np.mean(losses[:k])), float(np.mean(losses[-k:]))] if losses else [float("nan")] * 2
+
+
+def _fmt(losses: list[float]) -> str:
+    a, b = _ends(losses)
+    return f"{a:.3f} -> {b:.3f}"

@@ -1,0 +1,105 @@
+"""The chunk time base shared by demos, decoders, the 4D model and the oracle.
+
+A chunk is `frames` (49, the paper's clip length) steps; chunk step j is control step j * stride
+(`stride` = tasks.control.STEPS_PER_CHUNK_STEP). Frame j is the observation at control step
+j * stride; action j is the ee_pose target held over control steps j * stride ... j * stride +
+stride - 1. An episode that ends (success) before the chunk does is padded with its last frame and
+action: the robot holds where it finished. Using one fixed time base everywhere is what lets the
+decoder trained on demos run on a generated clip and on an expert's replayed future.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from tasks.control import STEPS_PER_CHUNK_STEP, ee_converter
+from tasks.importers import PAPER_FRAMES
+
+
+def chunk_indices(length: int, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP,
+                  start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(frame indices, action indices) of the chunk that starts at control step `start` of an
+    episode of `length` control steps (clipped to the episode)."""
+    j = np.arange(frames)
+    last = max(length - 1, 0)
+    return np.minimum(start + j * stride, last), np.minimum(start + j * stride + stride - 1, last)
+
+
+class ExpertRun:
+    """A task's scripted expert from `seed` in native control, one (obs, action, result) per control
+    step until success or the horizon. `policy` is kept for its episode_info()."""
+
+    def __init__(self, task, seed: int) -> None:
+        from harness.registry import import_target
+
+        cls = type(task)
+        if cls.expert is None:
+            raise ValueError(f"task {cls.name!r} has no scripted expert")
+        self.task, self.seed = task, seed
+        self.factory = import_target(cls.expert, f"expert of {cls.name!r}")
+        self.policy = None
+        self.success = False
+
+    def __iter__(self) -> Iterator[tuple]:
+        task, cls = self.task, type(self.task)
+        obs = task.reset(self.seed)
+        self.policy = self.factory(cls, task.spec, self.seed, **cls.expert_args)
+        self.policy.reset(obs)
+        steps = 0
+        while steps < task.spec.horizon:
+            for action in self.policy.act(obs).actions:
+                action = np.asarray(action, np.float32)
+                result = task.step(action)
+                steps += 1
+                yield obs, action, result
+                obs = result.obs
+                if result.success:
+                    self.success = True
+                    return
+                if steps >= task.spec.horizon:
+                    return
+
+
+def expert_chunk(task, seed: int, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP,
+                 start: int = 0) -> dict:
+    """Run the expert of a rendered task from `seed` and return its chunk from control step `start`
+    in the chunk time base: rgb, xyz, robot_mask, valid (T, H, W[, 3]), ee_pose (T, 7), state (T, D), success, length.
+    This is the ground-truth 4D future of that seed: the oracle's input and the 4D metrics' truth."""
+    conv = ee_converter(task)
+    run = ExpertRun(task, seed)
+    obs_seen, ee = [], []
+    for obs, action, result in run:
+        obs_seen.append(obs)
+        ee.append(conv.from_native(action, result.obs))
+    fi, ai = chunk_indices(len(ee), frames, stride, start)
+    picked = [obs_seen[i] for i in fi]
+    if picked[0].rgb is None:
+        raise ValueError(f"task {task.spec.name!r} was built without a camera; the 4D future needs render=True")
+    return {"rgb": np.stack([o.rgb for o in picked]), "xyz": np.stack([o.xyz for o in picked]),
+            "robot_mask": np.stack([o.robot_mask for o in picked]),
+            "valid": np.stack([o.depth > 0 for o in picked]), "state": np.stack([o.proprio for o in picked]),
+            "ee_pose": np.stack([ee[i] for i in ai]), "camera": picked[0].camera, "success": run.success,
+            "length": len(ee)}
+
+
+def demo_chunks(root: Path, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> Iterator[dict]:
+    """Each recorded demo's first chunk, in the same layout as `expert_chunk` (plus episode_index)."""
+    import pandas as pd
+
+    from tasks.demos import read_episode
+    from tasks.importers import LeRobotV3
+
+    ds = LeRobotV3(root)
+    data = pd.read_parquet(Path(root) / ds.info["data_path"].format(chunk_index=0, file_index=0))
+    for e in ds.episodes["episode_index"]:
+        e = int(e)
+        rows = data[data["episode_index"] == e].sort_values("frame_index")
+        ee_all = np.array(rows["action.ee_pose"].tolist(), np.float32)
+        fi, ai = chunk_indices(len(ee_all), frames, stride)
+        ep = read_episode(root, e, indices=fi)
+        yield {"rgb": ep["rgb"], "xyz": ep["xyz"], "robot_mask": ep["robot_mask"], "valid": ep["depth"] > 0,
+               "state": ep["state"], "ee_pose": ee_all[ai], "episode_index": e,
+               "intrinsics": ep["intrinsics"][0], "cam2world": ep["cam2world"][0]}

@@ -1,0 +1,136 @@
+"""PointAction as a harness method: configs, action space, world model checkpoints, training units in
+the runner (trained once, resumed without retraining), and an end-to-end oracle-4d episode."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from harness.errors import ConfigError, IncompatibleError
+from harness.runner import RunOptions, plan, run
+from methods.pointaction import action_space
+from methods.pointaction.method import VARIANTS, PointActionConfig
+from tasks.chunks import chunk_indices
+
+
+def test_config_names_bad_values():
+    with pytest.raises(ValueError, match="did you mean 'xyz-robot'"):
+        PointActionConfig(variant="xyz-robo")
+    with pytest.raises(ValueError, match="replan_every"):
+        PointActionConfig(replan_every=-1)
+    assert set(VARIANTS) == {"rgb", "rgb+xyz-robot", "xyz-scene", "xyz-robot+scene", "xyz-robot-da3", "xyz-robot",
+                             "oracle-4d"}
+
+
+def test_action_space_round_trip_is_continuous_near_a_half_turn():
+    from scipy.spatial.transform import Rotation
+
+    rv = Rotation.from_euler("xyz", [[np.pi - 1e-3, 0, 0.1], [-np.pi + 1e-3, 0, 0.1]]).as_rotvec()
+    ee = np.concatenate([[[0.1, 0.2, 0.3], [0.1, 0.2, 0.3]], rv, [[1.0], [-1.0]]], -1).astype(np.float32)
+    six = action_space.to_decoder(ee)
+    # two nearly equal orientations whose axis-angle vectors are far apart are close in 6D
+    assert np.abs(rv[0] - rv[1]).max() > 1 and np.abs(six[0, 3:9] - six[1, 3:9]).max() < 0.01
+    back = action_space.from_decoder(six)
+    r0, r1 = Rotation.from_rotvec(back[:, 3:6]), Rotation.from_rotvec(ee[:, 3:6])
+    assert (r0.inv() * r1).magnitude().max() < 1e-4 and np.allclose(back[:, :3], ee[:, :3])
+    assert list(back[:, 6]) == [1.0, -1.0]
+
+
+def test_chunk_time_base_pads_with_the_last_step():
+    fi, ai = chunk_indices(10, frames=8, stride=2)
+    assert list(fi) == [0, 2, 4, 6, 8, 9, 9, 9] and list(ai) == [1, 3, 5, 7, 9, 9, 9, 9]
+    fi, _ = chunk_indices(100, frames=3, stride=2, start=10)
+    assert list(fi) == [10, 12, 14]
+
+
+def test_world_model_trains_saves_and_loads_bit_exact(tmp_path):
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
+    xyz = rng.normal(size=(3, 9, 32, 32, 3)).astype(np.float32)
+    xyz[0, 0, 0, 0] = np.nan  # a pixel without a depth return
+    torch.manual_seed(0)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=3, joint_steps=3, spatial_factor=8))
+    out = wm.fit(rgb, xyz, ["lift the cube"] * 3)
+    assert np.isfinite(out["joint_loss"]).all() and wm.lora
+    lora = [n for n, p in wm.dit.named_parameters() if p.requires_grad]
+    assert lora and all("lora" in n or "modality" in n for n in lora)
+    r1, x1 = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=3)
+    assert r1.shape == (9, 32, 32, 3) and r1.dtype == np.uint8 and x1.shape == (9, 32, 32, 3)
+    wm.save(tmp_path / "wm")
+    again = PointWorldModel.load(tmp_path / "wm")
+    r2, x2 = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=3)
+    assert np.array_equal(r1, r2) and np.array_equal(x1, x2)
+    assert not list(tmp_path.glob("**/*.pt")) and not list(tmp_path.glob("**/*.pkl"))
+
+
+SUITE = """
+name: pa-test
+version: 1
+capability: policy
+tasks: [robosuite/Lift]
+regimes: [id]
+methods:
+  - {{method: pointaction, label: Oracle, variant: oracle-4d, config: {{variant: oracle-4d}}}}
+episodes: 1
+image_size: [64, 64]
+seeds: {{train_start: 0, test_start: 100000}}
+profiles:
+  ci: {{episodes: 1, model: tiny{demos}}}
+"""
+
+
+def test_training_units_need_demos_and_hash_the_training_seeds(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(SUITE.format(demos=""))
+    with pytest.raises(IncompatibleError, match="needs training: give profile 'ci'.*demos"):
+        plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
+    f.write_text(SUITE.format(demos=", demos: 2"))
+    p2 = plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
+    f.write_text(SUITE.format(demos=", demos: 3"))
+    p3 = plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
+    assert len(p2.trainings) == len(p3.trainings) == 1
+    assert p2.units[0].train_seeds == (0, 2) and p2.units[0].config["demos"] == 2
+    assert p2.units[0].unit_id != p3.units[0].unit_id  # more demos: another method, another unit
+    assert p2.units[0].checkpoint.endswith(f"train-{p2.trainings[0].train_id}")
+
+
+def test_ablation_suite_profiles_resolve():
+    from harness.catalog import SUITES
+    from harness.suite import load_suite, resolve
+
+    spec = load_suite(SUITES.get("ablation"))
+    assert {m.variant for m in spec.methods} == set(VARIANTS)
+    for prof in ("ci", "small", "paper"):
+        r = resolve(spec, prof)
+        assert r.demos and r.model in ("tiny", "small", "paper")
+    assert len(resolve(spec, "small").tasks) >= 3
+
+
+def test_oracle_episode_end_to_end_and_resume_without_retraining(tmp_path):
+    """Record 2 demos, train the tiny decoder, run one oracle-4d episode in robosuite through the
+    ee_pose convention; the same command again trains nothing and runs nothing."""
+    f = tmp_path / "s.yaml"
+    f.write_text(SUITE.format(demos=", demos: 2"))
+    opts = RunOptions(suite=str(f), profile="ci", out=tmp_path / "run", cache_dir=tmp_path / "cache", quiet=True)
+    s = run(opts)
+    assert s.ran == 1 and not s.errors
+    rec = json.loads((tmp_path / "run" / "episodes.jsonl").read_text().splitlines()[0])
+    assert rec["variant"] == "oracle-4d" and rec["policy_info"]["plans"] == 1 and rec["steps"] > 0
+    trained = list((tmp_path / "run" / "artifacts").glob("train-*/trained.json"))
+    assert len(trained) == 1
+    meta = json.loads((trained[0].parent / "components.json").read_text())
+    assert set(meta["parts"]) == {"decoder"}  # the oracle needs no world model
+    stamp = trained[0].stat().st_mtime_ns
+    again = run(opts)
+    assert again.ran == 0 and again.skipped == 1 and trained[0].stat().st_mtime_ns == stamp
+    assert len(list((tmp_path / "cache" / "demos").iterdir())) == 1
+
+
+def test_a_bad_variant_in_a_suite_is_refused_before_anything_runs(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(SUITE.format(demos=", demos: 2").replace("{variant: oracle-4d}", "{variant: oracle}"))
+    with pytest.raises((ConfigError, ValueError), match="oracle-4d"):
+        plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
