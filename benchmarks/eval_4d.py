@@ -39,13 +39,17 @@ def main(argv=None) -> int:
     from tasks.chunks import expert_chunk
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run", required=True, type=Path)
+    ap.add_argument("--run", type=Path, help="a run folder with a trained generated variant of --task")
+    ap.add_argument("--world", type=Path, help="or a world-model component folder (with --image-size)")
+    ap.add_argument("--image-size", nargs=2, type=int, default=[64, 64])
     ap.add_argument("--task", required=True)
     ap.add_argument("--seeds", nargs=2, type=int, default=[100000, 10], metavar=("FIRST", "COUNT"))
     ap.add_argument("--out", type=Path)
     a = ap.parse_args(argv)
 
-    wm_dir, size = world_model_of(a.run, a.task)
+    if (a.run is None) == (a.world is None):
+        ap.error("give one of --run or --world")
+    wm_dir, size = world_model_of(a.run, a.task) if a.run else (a.world, tuple(a.image_size))
     wm = PointWorldModel.load(wm_dir)
     cls = TASKS.get(a.task)
     task = cls(TaskOptions(render=True, image_size=size, regime=cls.regimes[0]))

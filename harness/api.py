@@ -124,6 +124,9 @@ class Method:
     capabilities: ClassVar[frozenset[str]] = frozenset()
     needs_images: ClassVar[bool] = False
     needs_training: ClassVar[bool] = False
+    # Bumped when a change to a trained method's code changes what training makes; it is part of its
+    # units' and training units' ids, so old checkpoints are never reused for new code.
+    version: ClassVar[int] = 1
     # "stand-in for X" when this method imitates a system whose weights are not available here.
     stand_in_for: ClassVar[str | None] = None
     # The paper's column this method is compared with (`harness compare`), e.g. "vpp"; None if none.

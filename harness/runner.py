@@ -20,7 +20,7 @@ from harness.executors import make_executor
 from harness.progress import Progress
 from harness.store import RunStore
 from harness.suite import ResolvedSuite, load_suite, resolve
-from harness.training import TrainUnit, train, train_units
+from harness.training import TrainUnit, is_trained, train_group, train_in_processes, train_units
 from harness.units import EvalUnit, expand, short_hash
 
 DEFAULT_RESULTS = Path("results/runs")
@@ -166,7 +166,7 @@ def run(opts: RunOptions) -> RunSummary:
         summary = RunSummary(p.run_dir, total=len(p.units), skipped=len(p.units) - len(todo), ran=0)
         log = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, file=sys.stderr))
         log(f"run {p.run_dir}: {len(p.units)} units, {summary.skipped} already logged, {len(todo)} to run")
-        todo = _train_what_is_needed(p, todo, store, summary, log, opts.cache_dir)
+        todo = _train_what_is_needed(p, todo, store, summary, log, opts)
         if todo:
             progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
                                 stream=sys.stderr if not opts.quiet else _Null())
@@ -192,28 +192,33 @@ def run(opts: RunOptions) -> RunSummary:
 
 
 def _train_what_is_needed(p: Plan, todo: list[EvalUnit], store: RunStore, summary: RunSummary, log,
-                          cache_dir: Path) -> list[EvalUnit]:
-    """Fit each (config, task) that still has units to run, in this process, before evaluating. A
-    training that raises is logged; its units stay pending (a rerun trains again) and the rest go on."""
+                          opts: RunOptions) -> list[EvalUnit]:
+    """Fit each (config, task) that still has units to run, before evaluating. With the process
+    executor the tasks train in parallel, one task per worker at a time (a task's units train in turn,
+    so the parts they share, such as one world model, are trained once). A training that raises is
+    logged; its units stay pending (a rerun trains again) and the rest go on."""
     pending = {(u.config_hash, u.task) for u in todo}
+    needed = [t for t in p.trainings if (t.config_hash, t.task) in pending and not is_trained(t, p.run_dir)]
+    by_task: dict[str, list[TrainUnit]] = {}
+    for t in needed:
+        by_task.setdefault(t.task, []).append(t)
+    groups = list(by_task.values())
+    workers = min(opts.workers, len(groups)) if opts.executor == "process" else 1
+    if workers > 1:
+        log(f"training {len(needed)} units of {len(groups)} tasks on {workers} worker processes")
+        results = train_in_processes(groups, p.run_dir, opts.cache_dir, workers)
+    else:
+        results = (r for g in groups for r in train_group(g, p.run_dir, opts.cache_dir, log))
     failed = set()
-    for t in p.trainings:
-        if (t.config_hash, t.task) not in pending:
+    for t, seconds, err in results:
+        if err is None:
+            log(f"trained {t.label} on {t.task} in {seconds:.0f} s -> {t.folder(p.run_dir)}")
             continue
-        t0 = time.monotonic()
-        try:
-            train(t, p.run_dir, cache_dir, log)
-        except Exception:
-            import traceback
-
-            err = traceback.format_exc()
-            store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
-                             "task": t.task, "error": err})
-            summary.errors.append((f"train-{t.train_id}", err))
-            failed.add((t.config_hash, t.task))
-            log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
-            continue
-        log(f"trained {t.label} on {t.task} in {time.monotonic() - t0:.0f} s -> {t.folder(p.run_dir)}")
+        store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
+                         "task": t.task, "error": err})
+        summary.errors.append((f"train-{t.train_id}", err))
+        failed.add((t.config_hash, t.task))
+        log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
     return [u for u in todo if (u.config_hash, u.task) not in failed]
 
 

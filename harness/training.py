@@ -17,9 +17,10 @@ from __future__ import annotations
 import json
 import shutil
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from harness.units import EvalUnit, short_hash
 
@@ -35,6 +36,7 @@ class TrainUnit:
     task_version: int
     image_size: tuple[int, int]
     train_seeds: tuple[int, int]  # (first, count)
+    method_version: int = 1
 
     def folder(self, run_dir: Path) -> Path:
         return Path(run_dir) / "artifacts" / f"train-{self.train_id}"
@@ -60,10 +62,11 @@ def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
         if u.train_seeds is None:
             continue
         ident = {"method": u.method, "config": u.config, "task": u.task, "task_version": u.task_version,
-                 "image_size": list(u.image_size), "train_seeds": list(u.train_seeds)}
+                 "image_size": list(u.image_size), "train_seeds": list(u.train_seeds),
+                 "method_version": u.method_version}
         tid = short_hash(ident, 20)
         out.setdefault(tid, TrainUnit(tid, u.method, u.label, u.config, u.config_hash, u.task, u.task_version,
-                                      tuple(u.image_size), tuple(u.train_seeds)))
+                                      tuple(u.image_size), tuple(u.train_seeds), u.method_version))
     return list(out.values())
 
 
@@ -134,3 +137,46 @@ def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], 
     if folder.exists() and not is_trained(unit, run_dir):
         shutil.rmtree(folder)
     return atomic_dir(folder, build)
+
+
+def train_group(units: list[TrainUnit], run_dir: Path, cache_dir: Path,
+                log: Callable[[str], None] = print) -> Iterator[tuple[TrainUnit, float, str | None]]:
+    """Train units in turn; yields (unit, seconds, traceback or None) as each ends, never raises."""
+    for unit in units:
+        t0 = time.monotonic()
+        try:
+            train(unit, run_dir, cache_dir, log)
+            yield unit, time.monotonic() - t0, None
+        except Exception:
+            yield unit, time.monotonic() - t0, traceback.format_exc()
+
+
+def _train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path) -> list:
+    import os
+    import sys
+
+    import torch
+
+    # One torch thread per worker: N workers on N cores, not N x N threads.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    return list(train_group(units, run_dir, cache_dir, lambda *a: print(*a, file=sys.stderr, flush=True)))
+
+
+def train_in_processes(groups: list[list[TrainUnit]], run_dir: Path, cache_dir: Path,
+                       workers: int) -> Iterator[tuple[TrainUnit, float, str | None]]:
+    """Each group in its own spawned worker process, `workers` at a time; yields as groups end."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        pending = {pool.submit(_train_group_in_worker, g, run_dir, cache_dir): g for g in groups}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                group = pending.pop(fut)
+                try:
+                    yield from fut.result()
+                except Exception as e:  # the worker died (killed, out of memory)
+                    for unit in group:
+                        yield unit, 0.0, f"training worker failed: {e!r}"

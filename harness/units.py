@@ -84,15 +84,18 @@ class EvalUnit:
     # already hashes what determines the checkpoint (config, task, training seeds).
     checkpoint: str | None = None
     train_seeds: tuple[int, int] | None = None  # (first, count) of the demos it trained on
+    method_version: int = 1
 
 
 def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
-             image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None) -> dict:
+             image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None,
+             method_version: int = 1) -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
     ident = {"method": method, "config": config, "task": task, "task_version": task_version,
              "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
-    if train_seeds is not None:
+    if train_seeds is not None:  # trained methods only, so the ids of untrained ones never change
         ident["train_seeds"] = list(train_seeds)
+        ident["method_version"] = method_version
     return ident
 
 
@@ -103,12 +106,13 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
         chash = short_hash({"method": entry.method, "config": cfg})
         trained = getattr(methods[entry.method], "needs_training", False)
         train_seeds = (resolved.spec.seeds.train_start, resolved.demos or 0) if trained else None
+        mversion = getattr(methods[entry.method], "version", 1)
         for task_name in resolved.tasks:
             tcls = tasks[task_name]
             for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
-                                     seed, resolved.image_size, train_seeds)
+                                     seed, resolved.image_size, train_seeds, mversion)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
@@ -116,7 +120,7 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         config_hash=chash,
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
-                        image_size=resolved.image_size, train_seeds=train_seeds))
+                        image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

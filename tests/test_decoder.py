@@ -124,7 +124,7 @@ def test_dataset_from_recorded_demos(tmp_path):
     cfg = DecoderConfig.preset("tiny")
     data = dataset_from_demos(tmp_path / "demos", ("robot", "scene", "rgb"), cfg.n_points)
     assert data["robot"].shape == (2, 49, cfg.n_points, 3) and data["actions"].shape == (2, 49, 7)
-    assert data["scene"].shape == (2, 49, cfg.n_points, 3) and data["rgb"].shape == (2, 49, 3, 64, 64)
+    assert data["scene"].shape == (2, 49, cfg.n_points, 3) and data["rgb"].shape == (2, 49, 3, 32, 32)  # RGB down to 32 px
     assert data["state"].shape == (2, 16)
     # the chunk time base: 49 frames 2 control steps apart; the demo ends (success) before the chunk
     # does, so its last frames repeat the final pose

@@ -64,6 +64,29 @@ def test_world_model_trains_saves_and_loads_bit_exact(tmp_path):
     r2, x2 = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=3)
     assert np.array_equal(r1, r2) and np.array_equal(x1, x2)
     assert not list(tmp_path.glob("**/*.pt")) and not list(tmp_path.glob("**/*.pkl"))
+    # The rollout keeps the given first frame exactly (the codec codes later frames as changes from it).
+    assert np.array_equal(r1[0], rgb[0, 0])
+    ok = ~np.isnan(xyz[0, 0])
+    assert np.array_equal(x1[0][ok], xyz[0, 0][ok]) and np.isfinite(x1).all()
+
+
+def test_first_frame_referencing_round_trips_and_zeroes_what_does_not_move():
+    from methods.pointaction.world_model import compand, expand, fit_motion_scale, referenced, unreferenced
+
+    v = torch.rand(2, 3, 9, 8, 8) * 2 - 1
+    v[:, :, 5:] = v[:, :, :1]  # frames 5.. equal the first: nothing moved
+    r = referenced(v)
+    assert torch.equal(r[:, :, 0], v[:, :, 0]) and r[:, :, 5:].abs().max() == 0
+    assert r.abs().max() <= 1  # halved changes still fit the codec's [-1, 1]
+    assert torch.allclose(unreferenced(r, v[:, :, :1]), v, atol=1e-6)
+    xyz = np.zeros((2, 5, 4, 4, 3), np.float32)
+    xyz[:, 1:, 0, 0, 0] = np.linspace(0.05, 0.2, 4)  # one pixel moves up to 20 cm, the rest stay put
+    assert fit_motion_scale(xyz, pct=100) == pytest.approx(0.2)  # the still pixels do not shrink it
+    d = np.array([0.0, 1e-3, -0.05, 0.3, -9.0, 20.0], np.float32)
+    y = compand(d, 10.0)
+    assert y[0] == 0 and np.abs(y).max() <= 1 and np.all(np.diff(np.abs(y[:5])) > 0)
+    assert np.allclose(expand(y, 10.0)[:5], d[:5], rtol=1e-4, atol=1e-6) and expand(y, 10.0)[5] == pytest.approx(10)
+    assert np.abs(expand(np.float32(0.01), 10.0)) < 1e-4  # a codec error of 0.01 at rest: < 0.1 mm
 
 
 SUITE = """
@@ -134,3 +157,19 @@ def test_a_bad_variant_in_a_suite_is_refused_before_anything_runs(tmp_path):
     f.write_text(SUITE.format(demos=", demos: 2").replace("{variant: oracle-4d}", "{variant: oracle}"))
     with pytest.raises((ConfigError, ValueError), match="oracle-4d"):
         plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
+
+
+def test_training_in_worker_processes_reports_each_units_failure(tmp_path):
+    """Each task's units train in a spawned worker; a failing unit comes back as its traceback, named."""
+    from harness.training import TrainUnit, train_in_processes
+
+    def unit(task: str) -> TrainUnit:
+        return TrainUnit(f"id-{task}", "pointaction", "Oracle", {"variant": "oracle-4d"}, "h", task, 1, (64, 64),
+                         (0, 1))
+
+    groups = [[unit("nowhere/TaskA")], [unit("nowhere/TaskB"), unit("nowhere/TaskC")]]
+    out = list(train_in_processes(groups, tmp_path / "run", tmp_path / "cache", workers=2))
+    assert sorted(u.task for u, _, _ in out) == ["nowhere/TaskA", "nowhere/TaskB", "nowhere/TaskC"]
+    for u, _, err in out:
+        assert err and u.task in err
+    assert not list((tmp_path / "run").glob("artifacts/train-*/trained.json"))

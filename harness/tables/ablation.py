@@ -46,8 +46,10 @@ class AblationTable(Table):
             rows.append((var, lab, [regime_average(df, c, r)[0] for r in ("id", "ood-env")]))
         data = [r for r in rows if r is not None]
         grids = [[Num(None if v is None else 100 * v, 1) for v in vals] for _, _, vals in data]
+        # Best among the paper's rows: an extra row such as the oracle-4d ceiling is not a contender.
+        contenders = [g for (var, _, _), g in zip(data, grids) if var in known]
         for j in range(2):
-            mark_best([g[j] for g in grids])
+            mark_best([g[j] for g in contenders])
         body, md, values, it = [], [], {}, iter(grids)
         for r in rows:
             if r is None:

@@ -46,16 +46,20 @@ class DecoderConfig:
     depth: int = 2
     heads: int = 2
     point_feature: int = 32
+    point_widths: tuple[int, ...] = (64, 128, 256)  # the shared per-point MLP (3D Diffusion Policy's)
     train_steps: int = 100
     infer_steps: int = 10
     point_dropout: float = 0.2
-    jitter: float = 0.05
+    # In the points' normalised box (half-width ~0.4 m): 0.01 is ~4 mm. 0.05 (~2 cm) capped the decoder's
+    # precision at ~1 cm, too coarse to grasp a 4 cm cube (oracle-4d PickCube 1/10 -> 5/8).
+    jitter: float = 0.01
     lr: float = 5e-4
     weight_decay: float = 1e-4
     inputs: tuple[str, ...] = ("robot",)  # the paper's decoder reads robot points only
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "inputs", tuple(self.inputs))  # JSON configs give lists
+        object.__setattr__(self, "point_widths", tuple(self.point_widths))
         bad = [i for i in self.inputs if i not in INPUTS]
         if bad or not self.inputs or len(set(self.inputs)) != len(self.inputs):
             raise ValueError(f"DecoderConfig.inputs {self.inputs!r}: expected distinct names among {INPUTS}")
@@ -87,7 +91,7 @@ class PointActionDecoder(nn.Module):
         self.cfg = cfg
         # One encoder per input (robot and scene points get separate weights: "two encoders").
         self.encoders = nn.ModuleDict({
-            name: PointNetEncoder(out_dim=cfg.point_feature) if name in POINT_INPUTS else FrameCNN(cfg.point_feature)
+            name: PointNetEncoder(cfg.point_widths, out_dim=cfg.point_feature) if name in POINT_INPUTS else FrameCNN(cfg.point_feature)
             for name in cfg.inputs})
         self.inp = nn.Linear(cfg.action_dim + cfg.point_feature * len(cfg.inputs), cfg.hidden)
         self.pos = nn.Parameter(torch.zeros(1, cfg.chunk, cfg.hidden))
@@ -132,8 +136,12 @@ class PointActionDecoder(nn.Module):
         a = torch.as_tensor(actions.reshape(-1, actions.shape[-1]), dtype=torch.float32)
         s = torch.as_tensor(states.reshape(-1, states.shape[-1]), dtype=torch.float32)
         p = torch.as_tensor(points.reshape(-1, 3), dtype=torch.float32)
-        self.action_mean.copy_(a.mean(0))
-        self.action_std.copy_(a.std(0).clamp_min(1e-3))
+        # Actions to [-1, 1] by their range (diffusion_policy's limits normaliser): DDIM clips its
+        # clean-sample estimate to [-1, 1], which with mean/std scaling would cut off the extremes
+        # of a trajectory (the lowest point of a grasp, the top of a lift).
+        lo_a, hi_a = a.min(0).values, a.max(0).values
+        self.action_mean.copy_((lo_a + hi_a) / 2)
+        self.action_std.copy_(((hi_a - lo_a) / 2).clamp_min(1e-3))
         self.state_mean.copy_(s.mean(0))
         self.state_std.copy_(s.std(0).clamp_min(1e-3))
         lo, hi = p.min(0).values, p.max(0).values

@@ -61,12 +61,13 @@ VARIANTS = {
 
 # Component sizes and training budgets per profile size.
 BUDGETS = {
-    "tiny": dict(decoder=dict(preset="tiny", steps=300, batch=8),
+    "tiny": dict(decoder=dict(preset="tiny", steps=300, batch=8, lr=1e-3),
                  world=dict(preset="tiny", codec_steps=60, rgb_steps=40, joint_steps=40, spatial_factor=8,
                             latent_channels=16),
                  segmenter=dict(preset="tiny", steps=80), depth=dict(preset="tiny", steps=80)),
-    # Budgets sized so the ablation's small profile (3 tasks x 7 variants) trains in about 25 min on 2 cores.
-    "small": dict(decoder=dict(preset="small", steps=400, batch=8, n_points=64),
+    # Budgets sized for the ablation's small profile (3 tasks x 7 variants) on 2 cores: the decoder
+    # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm).
+    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3),
                   world=dict(preset="small", codec_channels=16, codec_steps=150, rgb_steps=200, joint_steps=200,
                              spatial_factor=8, latent_channels=16),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -109,6 +110,9 @@ class PointActionMethod(Method):
     capabilities = frozenset({POLICY, WORLD_MODEL})
     needs_images = True
     needs_training = True
+    # 2: decoder actions scaled to [-1, 1] by their range (DDIM clips there); 3: decoder jitter 0.01,
+    # world model codes XYZ as mu-law companded changes from the first frame.
+    version = 3
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -140,15 +144,23 @@ class PointActionMethod(Method):
         paths = {}
 
         def part(kind: str, spec: dict, build) -> Path:
+            # The method's version is in the key: parts made by older code are never reused.
             key = short_hash({"kind": kind, "spec": spec, "demos": demos_id, "seed": request.seed,
-                              "cache": CACHE_VERSION}, 12)
+                              "cache": CACHE_VERSION, "version": self.version}, 12)
             folder = Path(request.cache) / f"{kind}-{key}"
             from harness.training import atomic_dir  # noqa: I001
 
             if not folder.exists():
                 t = time.perf_counter()
                 request.log(f"[pointaction {request.task}] training {kind} ({spec})")
-                atomic_dir(folder, build)
+
+                def build_with_provenance(d: Path) -> None:
+                    build(d)
+                    (d / "made_from.json").write_text(json.dumps(
+                        {"kind": kind, "spec": spec, "task": request.task, "demos": str(request.demos),
+                         "seed": request.seed, "train_s": round(time.perf_counter() - t, 2)}, indent=2))
+
+                atomic_dir(folder, build_with_provenance)
                 timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
             paths[kind] = str(folder.resolve())
             return folder
@@ -327,7 +339,7 @@ def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) 
     state_dim = clips[0]["state"].shape[-1]
     cfg = DecoderConfig.preset(spec["preset"], inputs=tuple(spec["inputs"]), action_dim=action_space.DIM,
                                state_dim=state_dim, chunk=spec["frames"],
-                               **({"n_points": spec["n_points"]} if "n_points" in spec else {}))
+                               **{k: spec[k] for k in ("n_points", "lr", "point_widths", "jitter") if k in spec})
     data: dict[str, list] = {"actions": [], "state": []}
     for c in clips:
         data["actions"].append(action_space.to_decoder(c["ee_pose"]))

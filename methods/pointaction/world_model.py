@@ -10,6 +10,16 @@ Latents are normalised per channel by statistics of the training set, stored wit
 together with the 4DNeX box. Text is dropped for 10 % of training clips, so classifier-free
 guidance on the instruction has an unconditional branch to push against.
 
+The light codec codes a clip *referenced to its first frame*, which a rollout is always given
+exactly. RGB: frame 0 as it is, later frames as half their change from frame 0. XYZ: frame 0
+normalised as in 4DNeX (the DiT's conditioning), later frames as their metric change from frame 0,
+mu-law companded (`compand`: 1 mm resolution near zero, the range up to a scale fitted on the demos).
+Decoding adds the changes back onto the true first frame. What does not move (the table, the floor
+to the horizon, the unmoved parts of the robot) then costs the codec nothing. Why not absolute XYZ: a simulator camera sees the floor
+out to ~12 m, so the 4DNeX box is ~11 m wide and a codec error of 1 % of it is 11 cm; coding absolute
+XYZ left every pixel 10-25 cm off, far worse than repeating the first frame. The Wan VAE path
+(real checkpoints) codes absolute frames, as 4DNeX does.
+
 XYZ stays in the world frame: the simulator cameras are static, so the first camera's frame (4DNeX's
 choice) is a fixed rigid transform of it, and the decoder reads world-frame points directly.
 """
@@ -81,6 +91,47 @@ def rgb_to_unit(rgb: np.ndarray) -> np.ndarray:
     return np.asarray(rgb, np.float32) / 127.5 - 1.0
 
 
+def referenced(video: torch.Tensor) -> torch.Tensor:
+    """(N, 3, T, H, W) in [-1, 1] -> frame 0 unchanged, later frames as half their change from frame 0
+    (halved so a change from -1 to 1 still fits the codec's [-1, 1] output)."""
+    out = video.clone()
+    out[:, :, 1:] = (video[:, :, 1:] - video[:, :, :1]) / 2
+    return out
+
+
+def unreferenced(coded: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+    """Inverse of `referenced`, given the true first frame (N, 3, 1, H, W): frame 0 is `first` itself."""
+    return torch.cat([first, first + 2 * coded[:, :, 1:]], dim=2)
+
+
+# Changes of XYZ are coded by mu-law companding: resolution CHANGE_RESOLUTION (metres) near zero, so
+# what does not move survives any codec error, and still the full range (a pixel that leaves the
+# arm for the floor 10 m behind) without clipping. Relative precision is what remains for motion.
+CHANGE_RESOLUTION = 1e-3
+
+
+def fit_motion_scale(xyz: np.ndarray, pct: float = 99.9) -> float:
+    """Metres that map to 1 in the coded XYZ changes: a high percentile of the per-axis change of the
+    points that move at all (most pixels do not; the few above it are clipped)."""
+    change = np.abs(np.asarray(xyz[:, 1:], np.float32) - np.asarray(xyz[:, :1], np.float32))
+    moving = change[np.isfinite(change) & (change > 1e-4)]
+    return float(max(np.percentile(moving, pct), 0.01)) if moving.size else 0.01
+
+
+def compand(change: np.ndarray, scale: float) -> np.ndarray:
+    """Metric change -> [-1, 1]: sign * log(1 + |d| / r) / log(1 + scale / r), r = CHANGE_RESOLUTION."""
+    r = CHANGE_RESOLUTION
+    y = np.sign(change) * np.log1p(np.abs(change) / r) / np.log1p(scale / r)
+    return np.clip(y, -1.0, 1.0).astype(np.float32)
+
+
+def expand(coded: np.ndarray, scale: float) -> np.ndarray:
+    """Inverse of `compand`."""
+    r = CHANGE_RESOLUTION
+    y = np.clip(coded, -1.0, 1.0)
+    return (np.sign(y) * r * np.expm1(np.abs(y) * np.log1p(scale / r))).astype(np.float32)
+
+
 class PointWorldModel:
     """Generates a 49-frame RGB + world-frame XYZ clip from the first observation and the instruction."""
 
@@ -95,6 +146,7 @@ class PointWorldModel:
         self.stats = {"rgb_mean": [0.0] * cfg.latent_channels, "rgb_std": [1.0] * cfg.latent_channels,
                       "xyz_mean": [0.0] * cfg.latent_channels, "xyz_std": [1.0] * cfg.latent_channels}
         self.lora = False
+        self.motion_scale = 0.01  # metres: the largest coded XYZ change (fit_motion_scale)
 
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
@@ -104,20 +156,37 @@ class PointWorldModel:
     def _stat(self, name: str) -> torch.Tensor:
         return torch.tensor(self.stats[name], dtype=torch.float32)[None, :, None, None, None]
 
+    def _first_xyz(self, xyz0: np.ndarray) -> np.ndarray:
+        """Pixels of the given first frame without a depth return take the 4DNeX box centre."""
+        return np.where(np.isfinite(xyz0), xyz0, self.xyz_norm.centre).astype(np.float32)
+
+    def _coded(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, T, H, W, 3) uint8 RGB and world XYZ -> (N, 3, T, H, W) each as the codec sees them."""
+        rgb_c = referenced(_video(rgb_to_unit(rgb)))
+        xyz = np.asarray(xyz, np.float32)
+        change = compand(np.nan_to_num(xyz[:, 1:] - xyz[:, :1], nan=0.0), self.motion_scale)
+        xyz_c = torch.cat([_video(self._norm_xyz(xyz[:, :1])), _video(change)], dim=2)
+        return rgb_c, xyz_c
+
     @torch.no_grad()
     def encode(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> normalised latents (N, C, F, h, w) each."""
-        z_rgb = self.codec.encode(_video(rgb_to_unit(rgb)))
-        z_xyz = self.codec.encode(_video(self._norm_xyz(xyz)))
+        rgb_c, xyz_c = self._coded(rgb, xyz)
+        z_rgb, z_xyz = self.codec.encode(rgb_c), self.codec.encode(xyz_c)
         return ((z_rgb - self._stat("rgb_mean")) / self._stat("rgb_std"),
                 (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std"))
 
     @torch.no_grad()
-    def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, rgb0: np.ndarray,
+               xyz0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latents + the clip's true first frames (N, H, W, 3) -> (N, T, H, W, 3) uint8 RGB and world XYZ."""
         rgb = self.codec.decode(z_rgb * self._stat("rgb_std") + self._stat("rgb_mean"))
-        xyz = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"))
-        rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).astype(np.uint8)
-        return rgb, self.xyz_norm.invert(xyz.permute(0, 2, 3, 4, 1).numpy())
+        rgb = unreferenced(rgb, _video(rgb_to_unit(rgb0[:, None])))
+        rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
+        change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"))[:, :, 1:]
+        first = self._first_xyz(np.asarray(xyz0, np.float32))[:, None]
+        later = first + expand(change.permute(0, 2, 3, 4, 1).numpy(), self.motion_scale)
+        return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
     # -- training --------------------------------------------------------------------------
     def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print) -> dict:
@@ -128,7 +197,8 @@ class PointWorldModel:
         self.xyz_norm = fit_4dnex(xyz)
         t0 = time.perf_counter()
         # Codec on 9-frame windows (its receptive field is one latent frame, so windows suffice).
-        rgb_u, xyz_u = _video(rgb_to_unit(rgb)), _video(self._norm_xyz(xyz))
+        self.motion_scale = fit_motion_scale(xyz)
+        rgb_u, xyz_u = self._coded(rgb, xyz)
         both = torch.cat([rgb_u, xyz_u])
         s = cfg.codec().temporal_factor
         windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in range(0, both.shape[2] - 2 * s, s)], 1).flatten(0, 1)
@@ -182,7 +252,7 @@ class PointWorldModel:
         text = self.text.encode([instruction])
         lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text, self.text.null(1),
                                         steps=self.cfg.sample_steps, cfg_scale=self.cfg.cfg_scale, gen=gen)
-        rgb, xyz = self.decode(lat_rgb, lat_xyz)
+        rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], xyz0[None])
         return rgb[0], xyz[0]
 
     # -- checkpoints -----------------------------------------------------------------------
@@ -193,6 +263,7 @@ class PointWorldModel:
         n = self.xyz_norm
         (directory / "world_model.json").write_text(json.dumps({
             "config": asdict(self.cfg), "lora": self.lora, "latent_stats": self.stats,
+            "motion_scale": self.motion_scale,
             "xyz_norm": {"low": n.low.tolist(), "high": n.high.tolist(), "centre": n.centre.tolist(),
                          "scale": n.scale}}, indent=2))
 
@@ -210,6 +281,7 @@ class PointWorldModel:
         n = meta["xyz_norm"]
         wm.xyz_norm = XYZNorm(np.array(n["low"]), np.array(n["high"]), np.array(n["centre"]), float(n["scale"]))
         wm.stats = meta["latent_stats"]
+        wm.motion_scale = float(meta["motion_scale"])
         return wm
 
 
