@@ -54,7 +54,7 @@ class LocalExecutor:
 _WORKER_STATE = None
 
 
-def _init_worker() -> None:
+def init_worker() -> None:
     global _WORKER_STATE
     # One BLAS/torch thread per worker: N workers on N cores, not N x N threads.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -69,7 +69,7 @@ def _init_worker() -> None:
     _WORKER_STATE = WorkerState()
 
 
-def _run_in_worker(unit: EvalUnit) -> Outcome:
+def run_in_worker(unit: EvalUnit) -> Outcome:
     outcome = _attempt(unit, _WORKER_STATE)
     return Outcome(unit, outcome.kind, record=outcome.record and {**outcome.record, "worker": os.getpid()},
                    error=outcome.error)
@@ -85,8 +85,8 @@ class ProcessExecutor:
 
     def map(self, units: list[EvalUnit]) -> Iterator[Outcome]:
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_init_worker) as pool:
-            pending = {pool.submit(_run_in_worker, u): u for u in units}
+        with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=init_worker) as pool:
+            pending = {pool.submit(run_in_worker, u): u for u in units}
             try:
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)

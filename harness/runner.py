@@ -20,7 +20,7 @@ from harness.executors import make_executor
 from harness.progress import Progress
 from harness.store import RunStore
 from harness.suite import ResolvedSuite, load_suite, resolve
-from harness.training import TrainUnit, is_trained, train_group, train_in_processes, train_units
+from harness.training import TrainUnit, is_trained, train_group, train_units
 from harness.units import EvalUnit, expand, short_hash
 
 DEFAULT_RESULTS = Path("results/runs")
@@ -166,60 +166,119 @@ def run(opts: RunOptions) -> RunSummary:
         summary = RunSummary(p.run_dir, total=len(p.units), skipped=len(p.units) - len(todo), ran=0)
         log = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, file=sys.stderr))
         log(f"run {p.run_dir}: {len(p.units)} units, {summary.skipped} already logged, {len(todo)} to run")
-        todo = _train_what_is_needed(p, todo, store, summary, log, opts)
-        if todo:
-            progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
-                                stream=sys.stderr if not opts.quiet else _Null())
-            executor = make_executor(opts.executor, opts.workers)
-            for outcome in executor.map(todo):
-                if outcome.kind == "ok":
-                    store.append({**outcome.record, "finished_at": round(time.time(), 3)})
-                    summary.ran += 1
-                    progress.update(outcome.record["success"])
-                    continue
-                store.log_error({"unit_id": outcome.unit.unit_id, "kind": outcome.kind,
-                                 "error": outcome.error})
-                if outcome.kind == "fatal":
-                    raise SimulatorUnavailable(outcome.error)
-                summary.errors.append((outcome.unit.unit_id, outcome.error or ""))
-                progress.update(None)
-                log(f"unit {outcome.unit.unit_id} ({outcome.unit.method} on {outcome.unit.task}, seed "
-                    f"{outcome.unit.seed}) raised; it stays pending:\n{outcome.error}")
+        progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
+                            stream=sys.stderr if not opts.quiet else _Null())
+        groups = _training_groups(p, todo)
+        if groups and opts.executor == "process" and opts.workers > 1:
+            # Pipelined: each task's units are evaluated as soon as that task has trained.
+            _train_and_evaluate(p, todo, groups, store, summary, progress, log, opts)
+        else:
+            todo = _train_in_turn(p, todo, groups, store, summary, log, opts)
+            for outcome in make_executor(opts.executor, opts.workers).map(todo):
+                _record(outcome, store, summary, progress, log)
         summary.wall_s = time.monotonic() - t0
         return summary
     finally:
         store.close()
 
 
-def _train_what_is_needed(p: Plan, todo: list[EvalUnit], store: RunStore, summary: RunSummary, log,
-                          opts: RunOptions) -> list[EvalUnit]:
-    """Fit each (config, task) that still has units to run, before evaluating. With the process
-    executor the tasks train in parallel, one task per worker at a time (a task's units train in turn,
-    so the parts they share, such as one world model, are trained once). A training that raises is
-    logged; its units stay pending (a rerun trains again) and the rest go on."""
+def _record(outcome, store: RunStore, summary: RunSummary, progress: Progress, log) -> None:
+    """Log one evaluation outcome: its episode record, or its error (the unit stays pending)."""
+    if outcome.kind == "ok":
+        store.append({**outcome.record, "finished_at": round(time.time(), 3)})
+        summary.ran += 1
+        progress.update(outcome.record["success"])
+        return
+    store.log_error({"unit_id": outcome.unit.unit_id, "kind": outcome.kind, "error": outcome.error})
+    if outcome.kind == "fatal":
+        raise SimulatorUnavailable(outcome.error)
+    summary.errors.append((outcome.unit.unit_id, outcome.error or ""))
+    progress.update(None)
+    log(f"unit {outcome.unit.unit_id} ({outcome.unit.method} on {outcome.unit.task}, seed "
+        f"{outcome.unit.seed}) raised; it stays pending:\n{outcome.error}")
+
+
+def _training_groups(p: Plan, todo: list[EvalUnit]) -> list[list[TrainUnit]]:
+    """The (config, task)s that still have units to run and no complete checkpoint, by task: a task's
+    units train in turn, so the parts they share (one world model) are trained once."""
     pending = {(u.config_hash, u.task) for u in todo}
-    needed = [t for t in p.trainings if (t.config_hash, t.task) in pending and not is_trained(t, p.run_dir)]
     by_task: dict[str, list[TrainUnit]] = {}
-    for t in needed:
-        by_task.setdefault(t.task, []).append(t)
-    groups = list(by_task.values())
-    workers = min(opts.workers, len(groups)) if opts.executor == "process" else 1
-    if workers > 1:
-        log(f"training {len(needed)} units of {len(groups)} tasks on {workers} worker processes")
-        results = train_in_processes(groups, p.run_dir, opts.cache_dir, workers)
-    else:
-        results = (r for g in groups for r in train_group(g, p.run_dir, opts.cache_dir, log))
+    for t in p.trainings:
+        if (t.config_hash, t.task) in pending and not is_trained(t, p.run_dir):
+            by_task.setdefault(t.task, []).append(t)
+    return list(by_task.values())
+
+
+def _report_training(p: Plan, t: TrainUnit, seconds: float, err: str | None, store: RunStore,
+                     summary: RunSummary, log) -> bool:
+    """A training that raised is logged; its units stay pending (a rerun trains again)."""
+    if err is None:
+        log(f"trained {t.label} on {t.task} in {seconds:.0f} s -> {t.folder(p.run_dir)}")
+        return True
+    store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
+                     "task": t.task, "error": err})
+    summary.errors.append((f"train-{t.train_id}", err))
+    log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
+    return False
+
+
+def _train_in_turn(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,
+                   summary: RunSummary, log, opts: RunOptions) -> list[EvalUnit]:
+    """Train in this process before evaluating; returns the units whose training did not fail."""
     failed = set()
-    for t, seconds, err in results:
-        if err is None:
-            log(f"trained {t.label} on {t.task} in {seconds:.0f} s -> {t.folder(p.run_dir)}")
-            continue
-        store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
-                         "task": t.task, "error": err})
-        summary.errors.append((f"train-{t.train_id}", err))
-        failed.add((t.config_hash, t.task))
-        log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
+    for t, seconds, err in (r for g in groups for r in train_group(g, p.run_dir, opts.cache_dir, log)):
+        if not _report_training(p, t, seconds, err, store, summary, log):
+            failed.add((t.config_hash, t.task))
     return [u for u in todo if (u.config_hash, u.task) not in failed]
+
+
+def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,
+                        summary: RunSummary, progress: Progress, log, opts: RunOptions) -> None:
+    """Training groups in one pool of spawned workers, evaluation units in another; a task's units go
+    to the evaluation pool when its group has trained, so no core waits for the slowest task."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from harness.executors import Outcome, init_worker, run_in_worker
+    from harness.training import train_group_in_worker
+
+    training = {(t.config_hash, t.task) for g in groups for t in g}
+    log(f"training {len(training)} units of {len(groups)} tasks on {min(opts.workers, len(groups))} worker "
+        f"processes; each task's units are evaluated as soon as it has trained")
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(min(opts.workers, len(groups)), mp_context=ctx) as tpool, \
+            ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=init_worker) as epool:
+        futures: dict = {}
+
+        def evaluate(units: list[EvalUnit]) -> None:
+            for u in units:
+                futures[epool.submit(run_in_worker, u)] = ("eval", u)
+
+        for g in groups:
+            futures[tpool.submit(train_group_in_worker, g, p.run_dir, opts.cache_dir)] = ("train", g)
+        evaluate([u for u in todo if (u.config_hash, u.task) not in training])
+        try:
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    kind, item = futures.pop(fut)
+                    if kind == "train":
+                        try:
+                            results = fut.result()
+                        except Exception as e:  # the worker died (killed, out of memory)
+                            results = [(t, 0.0, f"training worker failed: {e!r}") for t in item]
+                        ok = {(t.config_hash, t.task) for t, s, err in results
+                              if _report_training(p, t, s, err, store, summary, log)}
+                        evaluate([u for u in todo if (u.config_hash, u.task) in ok])
+                        continue
+                    try:
+                        outcome = fut.result()
+                    except Exception as e:
+                        outcome = Outcome(item, "error", error=f"worker failed: {e!r}")
+                    _record(outcome, store, summary, progress, log)
+        finally:
+            for fut in futures:
+                fut.cancel()
 
 
 class _Null:

@@ -151,7 +151,7 @@ def train_group(units: list[TrainUnit], run_dir: Path, cache_dir: Path,
             yield unit, time.monotonic() - t0, traceback.format_exc()
 
 
-def _train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path) -> list:
+def train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path) -> list:
     import os
     import sys
 
@@ -161,22 +161,3 @@ def _train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Pat
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
     return list(train_group(units, run_dir, cache_dir, lambda *a: print(*a, file=sys.stderr, flush=True)))
-
-
-def train_in_processes(groups: list[list[TrainUnit]], run_dir: Path, cache_dir: Path,
-                       workers: int) -> Iterator[tuple[TrainUnit, float, str | None]]:
-    """Each group in its own spawned worker process, `workers` at a time; yields as groups end."""
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        pending = {pool.submit(_train_group_in_worker, g, run_dir, cache_dir): g for g in groups}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                group = pending.pop(fut)
-                try:
-                    yield from fut.result()
-                except Exception as e:  # the worker died (killed, out of memory)
-                    for unit in group:
-                        yield unit, 0.0, f"training worker failed: {e!r}"

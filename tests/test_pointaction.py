@@ -134,11 +134,14 @@ def test_ablation_suite_profiles_resolve():
 
 def test_oracle_episode_end_to_end_and_resume_without_retraining(tmp_path):
     """Record 2 demos, train the tiny decoder, run one oracle-4d episode in robosuite through the
-    ee_pose convention; the same command again trains nothing and runs nothing."""
+    ee_pose convention (pipelined: training and evaluation in worker processes); the same command
+    again, in process, trains nothing and runs nothing."""
+    import dataclasses
+
     f = tmp_path / "s.yaml"
     f.write_text(SUITE.format(demos=", demos: 2"))
     opts = RunOptions(suite=str(f), profile="ci", out=tmp_path / "run", cache_dir=tmp_path / "cache", quiet=True)
-    s = run(opts)
+    s = run(dataclasses.replace(opts, executor="process", workers=2))
     assert s.ran == 1 and not s.errors
     rec = json.loads((tmp_path / "run" / "episodes.jsonl").read_text().splitlines()[0])
     assert rec["variant"] == "oracle-4d" and rec["policy_info"]["plans"] == 1 and rec["steps"] > 0
@@ -160,15 +163,21 @@ def test_a_bad_variant_in_a_suite_is_refused_before_anything_runs(tmp_path):
 
 
 def test_training_in_worker_processes_reports_each_units_failure(tmp_path):
-    """Each task's units train in a spawned worker; a failing unit comes back as its traceback, named."""
-    from harness.training import TrainUnit, train_in_processes
+    """Each task's units train in a spawned worker (the pipelined runner's training pool); a failing
+    unit comes back as its traceback, named, and the group's other units still train."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from harness.training import TrainUnit, train_group_in_worker
 
     def unit(task: str) -> TrainUnit:
         return TrainUnit(f"id-{task}", "pointaction", "Oracle", {"variant": "oracle-4d"}, "h", task, 1, (64, 64),
                          (0, 1))
 
     groups = [[unit("nowhere/TaskA")], [unit("nowhere/TaskB"), unit("nowhere/TaskC")]]
-    out = list(train_in_processes(groups, tmp_path / "run", tmp_path / "cache", workers=2))
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        out = [r for f in [pool.submit(train_group_in_worker, g, tmp_path / "run", tmp_path / "cache")
+                           for g in groups] for r in f.result()]
     assert sorted(u.task for u, _, _ in out) == ["nowhere/TaskA", "nowhere/TaskB", "nowhere/TaskC"]
     for u, _, err in out:
         assert err and u.task in err
