@@ -91,7 +91,8 @@ class PointActionDecoder(nn.Module):
         self.cfg = cfg
         # One encoder per input (robot and scene points get separate weights: "two encoders").
         self.encoders = nn.ModuleDict({
-            name: PointNetEncoder(cfg.point_widths, out_dim=cfg.point_feature) if name in POINT_INPUTS else FrameCNN(cfg.point_feature)
+            name: (PointNetEncoder(cfg.point_widths, out_dim=cfg.point_feature) if name in POINT_INPUTS
+                   else FrameCNN(cfg.point_feature))
             for name in cfg.inputs})
         self.inp = nn.Linear(cfg.action_dim + cfg.point_feature * len(cfg.inputs), cfg.hidden)
         self.pos = nn.Parameter(torch.zeros(1, cfg.chunk, cfg.hidden))
