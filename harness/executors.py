@@ -54,9 +54,8 @@ class LocalExecutor:
 _WORKER_STATE = None
 
 
-def init_worker() -> None:
-    global _WORKER_STATE
-    # One BLAS/torch thread per worker: N workers on N cores, not N x N threads.
+def one_thread() -> None:
+    """One BLAS/torch thread per worker process: N workers on N cores, not N x N threads."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         import torch
@@ -64,6 +63,11 @@ def init_worker() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def init_worker() -> None:
+    global _WORKER_STATE
+    one_thread()
     from harness.episode import WorkerState
 
     _WORKER_STATE = WorkerState()

@@ -152,12 +152,10 @@ def train_group(units: list[TrainUnit], run_dir: Path, cache_dir: Path,
 
 
 def train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path) -> list:
-    import os
+    """`train_group` in a spawned worker process, whose log goes to its stderr."""
     import sys
 
-    import torch
+    from harness.executors import one_thread
 
-    # One torch thread per worker: N workers on N cores, not N x N threads.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    torch.set_num_threads(1)
+    one_thread()
     return list(train_group(units, run_dir, cache_dir, lambda *a: print(*a, file=sys.stderr, flush=True)))
