@@ -85,7 +85,7 @@ def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
 
 
 # Bump when a change to how demos or parts are made makes cached ones stale.
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: expert runs settle SETTLE_STEPS past their first success
 
 
 def ensure_demos(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int], image_size: tuple[int, int],

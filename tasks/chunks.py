@@ -28,17 +28,28 @@ def chunk_indices(length: int, frames: int = PAPER_FRAMES, stride: int = STEPS_P
     return np.minimum(start + j * stride, last), np.minimum(start + j * stride + stride - 1, last)
 
 
+# Control steps an expert run goes on after its first success (capped by the horizon). Success checks
+# are thresholds (PickCube: the cube within 2.5 cm of the goal), so a run cut at its first success
+# ends on the boundary (PickCube: 2.4 cm), and a decoder taught such ends has almost no margin.
+# Settled, the expert finishes its motion (PickCube: 0.8 cm from the goal after ~10 steps), so the
+# demos, the oracle's future and the 4D truth end where the expert was going.
+SETTLE_STEPS = 16
+
+
 class ExpertRun:
     """A task's scripted expert from `seed` in native control, one (obs, action, result) per control
-    step until success or the horizon. `policy` is kept for its episode_info()."""
+    step until `settle` steps after its first success, or the horizon. `success` is whether it
+    succeeded at all. `policy` is kept for its episode_info()."""
 
-    def __init__(self, task, seed: int) -> None:
+    def __init__(self, task, seed: int, settle: int = SETTLE_STEPS) -> None:
         from harness.registry import import_target
 
         cls = type(task)
         if cls.expert is None:
             raise ValueError(f"task {cls.name!r} has no scripted expert")
-        self.task, self.seed = task, seed
+        if settle < 0:
+            raise ValueError(f"settle {settle}: control steps after the first success, 0 or more")
+        self.task, self.seed, self.settle = task, seed, settle
         self.factory = import_target(cls.expert, f"expert of {cls.name!r}")
         self.policy = None
         self.success = False
@@ -48,7 +59,7 @@ class ExpertRun:
         obs = task.reset(self.seed)
         self.policy = self.factory(cls, task.spec, self.seed, **cls.expert_args)
         self.policy.reset(obs)
-        steps = 0
+        steps, left = 0, None
         while steps < task.spec.horizon:
             for action in self.policy.act(obs).actions:
                 action = np.asarray(action, np.float32)
@@ -56,9 +67,12 @@ class ExpertRun:
                 steps += 1
                 yield obs, action, result
                 obs = result.obs
-                if result.success:
-                    self.success = True
-                    return
+                if result.success and left is None:
+                    self.success, left = True, self.settle + 1
+                if left is not None:
+                    left -= 1
+                    if left <= 0:
+                        return
                 if steps >= task.spec.horizon:
                     return
 

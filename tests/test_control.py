@@ -33,3 +33,21 @@ def test_chunk_rows_are_world_frame_poses():
     # at some chunk step the gripper target is at the cube (the grasp), within 2 cm
     assert np.linalg.norm(chunk[:, :3] - cube, axis=1).min() < 0.02
     assert set(np.unique(np.sign(chunk[:, 6]))) <= {-1.0, 1.0}
+
+
+def test_expert_runs_settle_past_their_first_success():
+    """An expert run goes on SETTLE_STEPS control steps after its first success (so demos and the
+    oracle end where the expert was going, not on the success threshold); settle=0 stops there."""
+    from harness.catalog import TASKS
+    from tasks.chunks import SETTLE_STEPS, ExpertRun
+
+    task = TASKS.get("robosuite/Lift")(TaskOptions())
+    cut = ExpertRun(task, SEEDS[0], settle=0)
+    flags = [r.success for _, _, r in cut]
+    assert cut.success and flags[-1] and not any(flags[:-1])
+    settled = ExpertRun(task, SEEDS[0])
+    n = sum(1 for _ in settled)
+    assert settled.success
+    assert n == min(len(flags) + SETTLE_STEPS, task.spec.horizon)
+    with pytest.raises(ValueError, match="settle"):
+        ExpertRun(task, SEEDS[0], settle=-1)

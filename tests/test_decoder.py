@@ -5,8 +5,9 @@ import pytest
 import torch
 
 from methods.common.fps import farthest_point_sample
-from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, augment_points, dataset_from_demos,
-                                         load_decoder, sample_actions, save_decoder, schedulers, training_loss)
+from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, _windows, augment_points,
+                                         dataset_from_demos, load_decoder, sample_actions, save_decoder, schedulers,
+                                         train_decoder, training_loss)
 
 
 def synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4), seed=0):
@@ -64,6 +65,37 @@ def test_training_lowers_the_loss_and_sampling_follows_the_points():
     err = (pred[..., :3] - batch["actions"][:4, :, :3]).abs().mean().item()
     spread = batch["actions"][..., :3].std().item()
     assert err < spread, f"decoded positions off by {err:.3f} m against a spread of {spread:.3f} m"
+
+
+def test_windows_take_each_examples_steps_and_its_first_state():
+    draw = {"actions": torch.arange(2 * 6, dtype=torch.float32).reshape(2, 6, 1),
+            "state": torch.arange(2 * 6, dtype=torch.float32).reshape(2, 6, 1) * 10,
+            "robot": torch.arange(2 * 6, dtype=torch.float32).reshape(2, 6, 1, 1).expand(2, 6, 4, 3)}
+    out = _windows(draw, torch.tensor([0, 2]), chunk=3)
+    assert out["actions"][:, :, 0].tolist() == [[0, 1, 2], [8, 9, 10]]
+    assert out["state"][:, 0].tolist() == [0, 80]  # the state of each window's first step
+    assert out["robot"].shape == (2, 3, 4, 3) and out["robot"][1, :, 0, 0].tolist() == [8, 9, 10]
+
+
+def test_windowed_training_with_noise_draws_and_ema():
+    """Demo windows longer than the chunk, several noise draws per example, EMA weights: the loss
+    falls, and what is kept is the average (not the last step's weights)."""
+    torch.manual_seed(0)
+    cfg, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, noise_draws=3))
+    long = {"actions": np.concatenate([data["actions"], data["actions"][:, -4:]], 1),
+            "robot": np.concatenate([data["robot"], data["robot"][:, -4:]], 1),
+            "state": np.repeat(data["state"][:, None], 16, 1)}
+    with pytest.raises(ValueError, match="state must be per step"):
+        train_decoder(PointActionDecoder(cfg), {**long, "state": data["state"]}, steps=1)
+    torch.manual_seed(0)
+    model = PointActionDecoder(cfg)
+    losses = train_decoder(model, long, steps=80, batch=8)
+    assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:10])
+    torch.manual_seed(0)
+    raw = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, noise_draws=3,
+                                                  ema_power=0.0))
+    assert train_decoder(raw, long, steps=80, batch=8) == losses  # the same run; only what is saved differs
+    assert not torch.equal(model.pos, raw.pos)
 
 
 def test_every_ablation_input_runs_through_the_decoder():

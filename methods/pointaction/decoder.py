@@ -7,7 +7,8 @@ RGB + robot points. The noisy action of each of the T = 49 chunk steps is concat
 projected to the DiT width, given a learned positional embedding, and denoised by AdaLN blocks whose
 only conditioning is the diffusion step and the first-frame robot state. Epsilon prediction, a
 100-step schedule (squaredcos_cap_v2, as DP3), DDIM with 10 steps at inference. Training augments
-the points with dropout (up to 20 %) and Gaussian jitter (sigma 0.05, in normalised units).
+the points with dropout (up to 20 %) and Gaussian jitter (sigma 0.01, in normalised units); the
+saved weights are an exponential moving average, as diffusion_policy / DP3 save.
 """
 
 from __future__ import annotations
@@ -55,6 +56,12 @@ class DecoderConfig:
     jitter: float = 0.01
     lr: float = 5e-4
     weight_decay: float = 1e-4
+    # An exponential moving average of the weights is what is saved (diffusion_policy's EMAModel:
+    # decay 1 - (1 + step) ** -ema_power, at most 0.9999); 0 saves the raw weights.
+    ema_power: float = 0.75
+    # Noise draws per encoded example in training: the point encoder is most of a step's cost, the
+    # denoiser little, so each example's features serve several (noise, step) pairs.
+    noise_draws: int = 1
     inputs: tuple[str, ...] = ("robot",)  # the paper's decoder reads robot points only
 
     def __post_init__(self) -> None:
@@ -115,9 +122,15 @@ class PointActionDecoder(nn.Module):
         """noisy (B, T, D) normalised actions, t (B,) steps, inputs {name: normalised (B, T, N, 3)
         points or (B, T, 3, H, W) frames} (a bare tensor = robot points), state (B, S) normalised ->
         predicted noise (B, T, D)."""
+        return self.denoise(noisy, t, self.encode(inputs), state)
+
+    def encode(self, inputs: Mapping[str, torch.Tensor] | torch.Tensor) -> torch.Tensor:
+        """Normalised inputs -> per-frame features (B, T, F * len(inputs))."""
         inputs = self._as_inputs(inputs)
-        feats = [self.encoders[name](inputs[name]) for name in self.cfg.inputs]
-        x = self.inp(torch.cat([noisy, *feats], dim=-1)) + self.pos[:, : noisy.shape[1]]
+        return torch.cat([self.encoders[name](inputs[name]) for name in self.cfg.inputs], dim=-1)
+
+    def denoise(self, noisy: torch.Tensor, t: torch.Tensor, feats: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        x = self.inp(torch.cat([noisy, feats], dim=-1)) + self.pos[:, : noisy.shape[1]]
         cond = self.t_mlp(timestep_embedding(t, self.cfg.hidden)) + self.s_mlp(state)
         for block in self.blocks:
             x = block(x, cond)
@@ -188,13 +201,14 @@ def augment_points(points: torch.Tensor, cfg: DecoderConfig, gen: torch.Generato
 
 def training_loss(model: PointActionDecoder, ddpm, batch: dict, gen: torch.Generator) -> torch.Tensor:
     cfg = model.cfg
-    actions = (batch["actions"] - model.action_mean) / model.action_std
-    inputs = model.norm_inputs({k: batch[k] for k in cfg.inputs}, gen)
-    state = model.norm_state(batch["state"])
+    k = cfg.noise_draws
+    actions = ((batch["actions"] - model.action_mean) / model.action_std).repeat(k, 1, 1)
+    feats = model.encode(model.norm_inputs({n: batch[n] for n in cfg.inputs}, gen)).repeat(k, 1, 1)
+    state = model.norm_state(batch["state"]).repeat(k, 1)
     noise = torch.randn(actions.shape, generator=gen)
     t = torch.randint(0, cfg.train_steps, (actions.shape[0],), generator=gen)
     noisy = ddpm.add_noise(actions, noise, t)
-    return torch.nn.functional.mse_loss(model(noisy, t, inputs, state), noise)
+    return torch.nn.functional.mse_loss(model.denoise(noisy, t, feats, state), noise)
 
 
 @torch.no_grad()
@@ -274,26 +288,58 @@ def frame_inputs(frames: dict, inputs: tuple[str, ...], n_points: int, seed: int
 
 def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int = 16, seed: int = 0) -> list[float]:
     """Fit normalisation on `data` (numpy arrays: "actions", "state" and each input), then train.
-    Returns the loss per step."""
+    Returns the loss per step.
+
+    Either one chunk per example ("actions" (N, chunk, D), "state" (N, S): the first frame's), or
+    longer demo windows ("actions" (N, L, D) with L > chunk, "state" (N, L, S)): each draw then takes
+    a random chunk-long window of an example, its first frame's state as the condition (what a
+    closed-loop re-plan from mid-episode sees, and L - chunk + 1 times the open loop's examples)."""
     cfg = model.cfg
     pts = [data[k] for k in cfg.inputs if k in POINT_INPUTS]
+    windowed = data["actions"].shape[1] > cfg.chunk
+    if windowed and data["state"].ndim != 3:
+        raise ValueError(f"decoder data: actions are {data['actions'].shape[1]} steps long (> chunk {cfg.chunk}), "
+                         f"so state must be per step (N, L, S), got {data['state'].shape}")
     model.fit_normalisation(data["actions"], data["state"],
                             np.concatenate([p.reshape(-1, 3) for p in pts]) if pts else np.zeros((1, 3), np.float32))
     tensors = {k: torch.as_tensor(v) for k, v in data.items()}
     ddpm, _ = schedulers(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps))
+    ema = [p.detach().clone() for p in model.parameters()] if cfg.ema_power > 0 else None
     gen = torch.Generator().manual_seed(seed)
-    n = len(tensors["actions"])
+    n, length = tensors["actions"].shape[:2]
     losses = []
     model.train()
-    for _ in range(steps):
+    for step in range(steps):
         idx = torch.randint(0, n, (min(batch, n),), generator=gen)
-        loss = training_loss(model, ddpm, {k: v[idx] for k, v in tensors.items()}, gen)
+        draw = {k: v[idx] for k, v in tensors.items()}
+        if windowed:
+            draw = _windows(draw, torch.randint(0, length - cfg.chunk + 1, (len(idx),), generator=gen), cfg.chunk)
+        loss = training_loss(model, ddpm, draw, gen)
         opt.zero_grad()
         loss.backward()
         opt.step()
         sched.step()
+        if ema is not None:
+            decay = min(0.9999, 1.0 - (1.0 + step) ** -cfg.ema_power)
+            with torch.no_grad():
+                for e, p in zip(ema, model.parameters()):
+                    e.lerp_(p, 1.0 - decay)
         losses.append(loss.item())
+    if ema is not None:
+        with torch.no_grad():
+            for e, p in zip(ema, model.parameters()):
+                p.copy_(e)
     model.eval()
     return losses
+
+
+def _windows(draw: dict, start: torch.Tensor, chunk: int) -> dict:
+    """Per example b, steps start[b] ... start[b] + chunk - 1 of every per-step array; the state of
+    the window's first step."""
+    rows = torch.arange(len(start))[:, None]
+    steps = start[:, None] + torch.arange(chunk)
+    out = {k: v[rows, steps] for k, v in draw.items() if k != "state"}
+    out["state"] = draw["state"][torch.arange(len(start)), start]
+    return out

@@ -66,8 +66,11 @@ BUDGETS = {
                             latent_channels=16),
                  segmenter=dict(preset="tiny", steps=80), depth=dict(preset="tiny", steps=80)),
     # Budgets sized for the ablation's small profile (3 tasks x 7 variants) on 2 cores: the decoder
-    # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm).
-    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3),
+    # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm). Offline,
+    # PickCube, oracle inputs, 10 held-out seeds: 40 demos 5/10; 4 noise draws 7/10; 80 demos 8/10;
+    # 80 demos + 4 draws + the narrower point MLP (half the cost of DP3's 64-128-256) 9/10.
+    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3, noise_draws=4,
+                               point_widths=[32, 64, 128]),
                   world=dict(preset="small", codec_channels=16, codec_steps=150, rgb_steps=200, joint_steps=200,
                              spatial_factor=8, latent_channels=16),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -111,8 +114,9 @@ class PointActionMethod(Method):
     needs_images = True
     needs_training = True
     # 2: decoder actions scaled to [-1, 1] by their range (DDIM clips there); 3: decoder jitter 0.01,
-    # world model codes XYZ as mu-law companded changes from the first frame.
-    version = 3
+    # world model codes XYZ as mu-law companded changes from the first frame; 4: decoder EMA weights and
+    # noise draws, demos settle past success (harness.training.CACHE_VERSION 2).
+    version = 4
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -166,7 +170,9 @@ class PointActionMethod(Method):
             return folder
 
         dec_spec = {**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames, "stride": cfg.stride}
-        part("decoder", dec_spec, lambda d: _train_decoder(clips, dec_spec, request.seed, d, request.log))
+        part("decoder", dec_spec, lambda d: _train_decoder(
+            list(demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride))
+            if dec_spec.get("shifts") else clips, dec_spec, request.seed, d, request.log))
         if v.source == "generated":
             wspec = {**budget["world"], "text_encoder": cfg.text_encoder}
             part("world", wspec, lambda d: _train_world(clips, instruction, wspec, request.seed, d, request.log))
@@ -333,17 +339,21 @@ def _instruction(demos: Path) -> str:
 
 
 def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+    """`clips` are `spec["frames"] + spec.get("shifts", 0)` chunk steps long: with shifts, training
+    draws windows of each demo that start up to `shifts` chunk steps in."""
     from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, frame_inputs, save_decoder,
                                              train_decoder)
 
     state_dim = clips[0]["state"].shape[-1]
     cfg = DecoderConfig.preset(spec["preset"], inputs=tuple(spec["inputs"]), action_dim=action_space.DIM,
                                state_dim=state_dim, chunk=spec["frames"],
-                               **{k: spec[k] for k in ("n_points", "lr", "point_widths", "jitter") if k in spec})
+                               **{k: spec[k] for k in ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws")
+                                  if k in spec})
+    windowed = spec.get("shifts", 0) > 0
     data: dict[str, list] = {"actions": [], "state": []}
     for c in clips:
         data["actions"].append(action_space.to_decoder(c["ee_pose"]))
-        data["state"].append(c["state"][0])
+        data["state"].append(c["state"] if windowed else c["state"][0])
         for k, x in frame_inputs(c, cfg.inputs, cfg.n_points, seed=seed + c["episode_index"] * 1000).items():
             data.setdefault(k, []).append(x)
     data = {k: np.stack(v).astype(np.float32) for k, v in data.items()}
