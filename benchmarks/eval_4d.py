@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     for seed in range(a.seeds[0], a.seeds[0] + a.seeds[1]):
         gt = expert_chunk(task, seed)
         t = time.perf_counter()
-        _, xyz = wm.generate(gt["rgb"][0], gt["xyz"][0], cls.instruction, len(gt["xyz"]), seed)
+        _, xyz = wm.generate(gt["rgb"][0], gt["xyz"][0], cls.instruction, len(gt["xyz"]), seed, camera=gt["camera"])
         gen_s = time.perf_counter() - t
         w2c = gt["camera"].world2cam
         row = {"seed": seed, "gen_s": round(gen_s, 3)}

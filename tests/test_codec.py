@@ -50,3 +50,23 @@ def test_light_codec_shapes_learning_and_checkpoint(videos, tmp_path):
     again = LightCodec.load(tmp_path / "codec")
     with torch.no_grad():
         assert torch.equal(again.encode(videos), codec.encode(videos))
+
+
+def test_light_codec_with_a_reference_frame(videos, tmp_path):
+    """A codec that decodes with the clip's first frame: it needs that frame (and a plain codec
+    refuses one), it learns, and its checkpoint round-trips bit for bit."""
+    torch.manual_seed(0)
+    codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4, reference=True))
+    ref = videos[:, :, 0]
+    z = codec.encode(videos)
+    assert codec.decode(z, ref).shape == videos.shape
+    with pytest.raises(ValueError, match="first frame"):
+        codec.decode(z)
+    with pytest.raises(ValueError, match="without reference"):
+        LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4)).decode(z, ref)
+    losses = codec.fit(videos, steps=60, references=ref)
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
+    codec.save(tmp_path / "codec")
+    again = LightCodec.load(tmp_path / "codec")
+    with torch.no_grad():
+        assert torch.equal(again.decode(z, ref), codec.decode(z, ref))

@@ -89,6 +89,49 @@ def test_first_frame_referencing_round_trips_and_zeroes_what_does_not_move():
     assert np.abs(expand(np.float32(0.01), 10.0)) < 1e-4  # a codec error of 0.01 at rest: < 0.1 mm
 
 
+def test_generated_points_onto_viewing_rays_only_remove_error():
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import camera_rays, onto_rays
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(0)
+    c2w = np.eye(4)
+    c2w[:3, :3] = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)  # looking along +y
+    c2w[:3, 3] = [0.2, -1.0, 0.8]
+    cam = CameraSpec(np.array([[40.0, 0, 16], [0, 40.0, 12], [0, 0, 1]]), c2w)
+    truth = depth_to_xyz(rng.uniform(0.5, 5.0, (24, 32)).astype(np.float32), cam)
+    origin, rays = camera_rays(cam, (24, 32))
+    assert np.allclose(onto_rays(truth, origin, rays), truth, atol=1e-5)  # what a pixel sees is on its ray
+    noisy = truth + rng.normal(0, 0.1, truth.shape)
+    fixed = onto_rays(noisy, origin, rays)
+    before, after = np.linalg.norm(noisy - truth, axis=-1), np.linalg.norm(fixed - truth, axis=-1)
+    assert np.all(after <= before + 1e-6) and after.mean() < 0.7 * before.mean()
+
+
+def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_path):
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(1)
+    cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), np.eye(4))
+    xyz = np.stack([[depth_to_xyz(rng.uniform(1, 3, (32, 32)).astype(np.float32), cam) for _ in range(9)]
+                    for _ in range(2)]).astype(np.float32)
+    rgb = rng.integers(0, 255, (2, 9, 32, 32, 3)).astype(np.uint8)
+    torch.manual_seed(0)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+                                                 codec_reference=True))
+    wm.fit(rgb, xyz, ["lift the cube"] * 2)
+    _, x = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    origin, rays = camera_rays(cam, (32, 32))
+    off = np.cross(x[1:] - origin, rays)  # distance from each pixel's ray
+    assert np.abs(off).max() < 1e-4 and np.array_equal(x[0], xyz[0, 0])
+    wm.save(tmp_path / "wm")
+    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0,
+                                                              camera=cam)
+    assert np.array_equal(x, again)
+
+
 SUITE = """
 name: pa-test
 version: 1

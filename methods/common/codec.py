@@ -81,6 +81,10 @@ class LightCodecConfig:
     latent_channels: int = 8
     temporal_factor: int = 4
     spatial_factor: int = 4  # a power of two: one stride-2 stage per factor of 2
+    # Decode with the clip's first frame at full resolution beside the upsampled latents: edges
+    # that frame 0 shows need not pass through the latent (where depth jumps, between the arm and
+    # the floor behind it, a blurred edge is a point in mid-air). False: latents alone, as a VAE.
+    reference: bool = False
 
 
 class LightCodec(nn.Module):
@@ -103,8 +107,13 @@ class LightCodec(nn.Module):
                                   stride=(cfg.temporal_factor, 1, 1)), nn.SiLU()]
         for _ in range(stages):
             dec += [nn.ConvTranspose3d(c, c, (1, 4, 4), stride=(1, 2, 2), padding=(0, 1, 1)), nn.SiLU()]
-        dec += [nn.Conv3d(c, 3, (1, 3, 3), padding=(0, 1, 1))]
-        self.dec = nn.Sequential(*dec)
+        if cfg.reference:
+            self.dec = nn.Sequential(*dec)
+            self.ref = nn.Sequential(nn.Conv2d(3, c, 3, padding=1), nn.SiLU(), nn.Conv2d(c, c, 3, padding=1), nn.SiLU())
+            self.head = nn.Sequential(nn.Conv3d(2 * c, c, (1, 3, 3), padding=(0, 1, 1)), nn.SiLU(),
+                                      nn.Conv3d(c, 3, (1, 3, 3), padding=(0, 1, 1)))
+        else:
+            self.dec = nn.Sequential(*dec, nn.Conv3d(c, 3, (1, 3, 3), padding=(0, 1, 1)))
 
     def encode(self, video: torch.Tensor) -> torch.Tensor:
         s = self.cfg.temporal_factor
@@ -112,18 +121,30 @@ class LightCodec(nn.Module):
         pad = video[:, :, :1].expand(-1, -1, s - 1, -1, -1)
         return self.enc(torch.cat([pad, video], dim=2))
 
-    def decode(self, latents: torch.Tensor) -> torch.Tensor:
+    def decode(self, latents: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+        """latents -> (B, 3, T, H, W) in [-1, 1]; `reference` (B, 3, H, W), the clip's first frame,
+        is required by a codec with `reference` and refused by one without."""
         out = self.dec(latents)
+        if self.cfg.reference:
+            if reference is None:
+                raise ValueError("this light codec decodes with the clip's first frame: pass reference=(B, 3, H, W)")
+            ref = self.ref(reference)[:, :, None].expand(-1, -1, out.shape[2], -1, -1)
+            out = self.head(torch.cat([out, ref], dim=1))
+        elif reference is not None:
+            raise ValueError("this light codec was built without reference=True; decode(latents) alone")
         return torch.tanh(out[:, :, self.cfg.temporal_factor - 1:])
 
-    def fit(self, videos: torch.Tensor, steps: int = 200, lr: float = 2e-3, batch: int = 4, seed: int = 0) -> list[float]:
+    def fit(self, videos: torch.Tensor, steps: int = 200, lr: float = 2e-3, batch: int = 4, seed: int = 0,
+            references: torch.Tensor | None = None) -> list[float]:
+        """`references` (N, 3, H, W): each video's clip's first frame (a codec with `reference`)."""
         gen = torch.Generator().manual_seed(seed)
         opt = torch.optim.AdamW(self.parameters(), lr=lr)
         losses = []
         for _ in range(steps):
             idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
             x = videos[idx]
-            loss = nn.functional.mse_loss(self.decode(self.encode(x)), x)
+            ref = references[idx] if references is not None else None
+            loss = nn.functional.mse_loss(self.decode(self.encode(x), ref), x)
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -234,7 +234,7 @@ class PointActionMethod(Method):
             with np.load(path) as z:
                 return {"rgb": z["rgb"], "xyz": z["xyz"], "gen_s": 0.0, "cached": True}
         t = time.perf_counter()
-        rgb, xyz = wm.generate(obs.rgb, obs.xyz, instruction, self.config.frames, seed)
+        rgb, xyz = wm.generate(obs.rgb, obs.xyz, instruction, self.config.frames, seed, camera=obs.camera)
         out = {"rgb": rgb, "xyz": xyz, "gen_s": time.perf_counter() - t, "cached": False}
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)

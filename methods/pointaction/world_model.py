@@ -59,6 +59,7 @@ class WorldModelConfig:
     codec_channels: int = 16
     latent_channels: int = 8
     spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
+    codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     codec_steps: int = 150
     rgb_steps: int = 120
     joint_steps: int = 120
@@ -80,7 +81,7 @@ class WorldModelConfig:
 
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
-                                spatial_factor=self.spatial_factor)
+                                spatial_factor=self.spatial_factor, reference=self.codec_reference)
 
 
 def _video(x: np.ndarray) -> torch.Tensor:
@@ -133,6 +134,24 @@ def expand(coded: np.ndarray, scale: float) -> np.ndarray:
     return (np.sign(y) * r * np.expm1(np.abs(y) * np.log1p(scale / r))).astype(np.float32)
 
 
+def camera_rays(camera, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """A fixed camera's centre (3,) and each pixel's unit viewing ray (H, W, 3), world frame."""
+    from tasks.pointmaps import depth_to_xyz
+
+    origin = np.asarray(camera.cam2world, np.float64)[:3, 3]
+    ray = depth_to_xyz(np.ones(shape, np.float32), camera) - origin
+    return origin, (ray / np.linalg.norm(ray, axis=-1, keepdims=True)).astype(np.float64)
+
+
+def onto_rays(xyz: np.ndarray, origin: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """(..., H, W, 3) points -> the nearest point on each pixel's viewing ray (at least 1 cm in front).
+    Whatever a fixed camera's pixel sees lies on that pixel's ray, so this removes only error: the
+    component of a predicted point's error across the ray (a blurred depth edge otherwise puts points
+    in mid-air between the arm and the floor, off every line of sight)."""
+    t = np.maximum(((xyz - origin) * rays).sum(-1, keepdims=True), 0.01)
+    return (origin + t * rays).astype(np.float32)
+
+
 class PointWorldModel:
     """Generates a 49-frame RGB + world-frame XYZ clip from the first observation and the instruction."""
 
@@ -178,15 +197,21 @@ class PointWorldModel:
                 (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std"))
 
     @torch.no_grad()
-    def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, rgb0: np.ndarray,
-               xyz0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latents + the clip's true first frames (N, H, W, 3) -> (N, T, H, W, 3) uint8 RGB and world XYZ."""
-        rgb = self.codec.decode(z_rgb * self._stat("rgb_std") + self._stat("rgb_mean"))
-        rgb = unreferenced(rgb, _video(rgb_to_unit(rgb0[:, None])))
-        rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
-        change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"))[:, :, 1:]
+    def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, rgb0: np.ndarray, xyz0: np.ndarray,
+               camera=None) -> tuple[np.ndarray, np.ndarray]:
+        """Latents + the clip's true first frames (N, H, W, 3) -> (N, T, H, W, 3) uint8 RGB and world XYZ.
+        With the (fixed) `camera`, later frames' points are put onto their pixels' viewing rays."""
+        first_rgb = _video(rgb_to_unit(rgb0[:, None]))
         first = self._first_xyz(np.asarray(xyz0, np.float32))[:, None]
+        ref_rgb, ref_xyz = ((first_rgb[:, :, 0], _video(self._norm_xyz(first))[:, :, 0]) if self.cfg.codec_reference
+                            else (None, None))
+        rgb = self.codec.decode(z_rgb * self._stat("rgb_std") + self._stat("rgb_mean"), ref_rgb)
+        rgb = unreferenced(rgb, first_rgb)
+        rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
+        change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"), ref_xyz)[:, :, 1:]
         later = first + expand(change.permute(0, 2, 3, 4, 1).numpy(), self.motion_scale)
+        if camera is not None:
+            later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
     # -- training --------------------------------------------------------------------------
@@ -202,8 +227,11 @@ class PointWorldModel:
         rgb_u, xyz_u = self._coded(rgb, xyz)
         both = torch.cat([rgb_u, xyz_u])
         s = cfg.codec().temporal_factor
-        windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in range(0, both.shape[2] - 2 * s, s)], 1).flatten(0, 1)
-        losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed)
+        starts = range(0, both.shape[2] - 2 * s, s)
+        windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in starts], 1).flatten(0, 1)
+        # Each window's reference is its clip's frame 0 (as coded: absolute, not a change).
+        refs = both[:, :, 0].repeat_interleave(len(starts), 0) if cfg.codec_reference else None
+        losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed, references=refs)
         out["codec_s"], out["codec_loss"] = time.perf_counter() - t0, [losses[0], float(np.mean(losses[-10:]))]
         log(f"  codec: {cfg.codec_steps} steps, recon mse {losses[0]:.4f} -> {out['codec_loss'][1]:.4f}, "
             f"{out['codec_s']:.0f} s")
@@ -245,15 +273,17 @@ class PointWorldModel:
 
     # -- inference -------------------------------------------------------------------------
     @torch.no_grad()
-    def generate(self, rgb0: np.ndarray, xyz0: np.ndarray, instruction: str, frames: int, seed: int):
-        """First frame (H, W, 3) uint8 + world XYZ -> (frames, H, W, 3) uint8 RGB and world XYZ."""
+    def generate(self, rgb0: np.ndarray, xyz0: np.ndarray, instruction: str, frames: int, seed: int,
+                 camera=None):
+        """First frame (H, W, 3) uint8 + world XYZ -> (frames, H, W, 3) uint8 RGB and world XYZ. `camera`
+        (the observation's, fixed): generated points are put onto its pixels' viewing rays."""
         s = self.codec.cfg.temporal_factor
         z_rgb, z_xyz = self.encode(rgb0[None, None], xyz0[None, None])
         gen = torch.Generator().manual_seed(seed)
         text = self.text.encode([instruction])
         lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text, self.text.null(1),
                                         steps=self.cfg.sample_steps, cfg_scale=self.cfg.cfg_scale, gen=gen)
-        rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], xyz0[None])
+        rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], xyz0[None], camera)
         return rgb[0], xyz[0]
 
     # -- checkpoints -----------------------------------------------------------------------
