@@ -338,6 +338,9 @@ def _instruction(demos: Path) -> str:
     return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
 
 
+DECODER_SPEC_KEYS = ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws")  # budget -> DecoderConfig
+
+
 def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
     """`clips` are `spec["frames"] + spec.get("shifts", 0)` chunk steps long: with shifts, training
     draws windows of each demo that start up to `shifts` chunk steps in."""
@@ -347,8 +350,7 @@ def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) 
     state_dim = clips[0]["state"].shape[-1]
     cfg = DecoderConfig.preset(spec["preset"], inputs=tuple(spec["inputs"]), action_dim=action_space.DIM,
                                state_dim=state_dim, chunk=spec["frames"],
-                               **{k: spec[k] for k in ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws")
-                                  if k in spec})
+                               **{k: spec[k] for k in DECODER_SPEC_KEYS if k in spec})
     windowed = spec.get("shifts", 0) > 0
     data: dict[str, list] = {"actions": [], "state": []}
     for c in clips:
