@@ -18,8 +18,7 @@ Decoding adds the changes back onto the true first frame. What does not move (th
 to the horizon, the unmoved parts of the robot) then costs the codec nothing. Why not absolute XYZ:
 a simulator camera sees the floor out to ~12 m, so the 4DNeX box is ~11 m wide and a codec error of
 1 % of it is 11 cm; coding absolute XYZ left every pixel 10-25 cm off, far worse than repeating the
-first frame. The Wan VAE path
-(real checkpoints) codes absolute frames, as 4DNeX does.
+first frame. The Wan VAE path (real checkpoints) codes absolute frames, as 4DNeX does.
 
 XYZ stays in the world frame: the simulator cameras are static, so the first camera's frame (4DNeX's
 choice) is a fixed rigid transform of it, and the decoder reads world-frame points directly.
