@@ -199,14 +199,22 @@ def _record(outcome, store: RunStore, summary: RunSummary, progress: Progress, l
 
 
 def _training_groups(p: Plan, todo: list[EvalUnit]) -> list[list[TrainUnit]]:
-    """The (config, task)s that still have units to run and no complete checkpoint, by task: a task's
-    units train in turn, so the parts they share (one world model) are trained once."""
+    """The (config, task)s that still have units to run and no complete checkpoint, by task. The parts
+    a task's units share (demos, one world model) are trained once, whichever unit asks first."""
     pending = {(u.config_hash, u.task) for u in todo}
     by_task: dict[str, list[TrainUnit]] = {}
     for t in p.trainings:
         if (t.config_hash, t.task) in pending and not is_trained(t, p.run_dir):
             by_task.setdefault(t.task, []).append(t)
     return list(by_task.values())
+
+
+def round_robin(groups: list[list[TrainUnit]]) -> list[list[TrainUnit]]:
+    """One-unit jobs, taking each group's next unit in turn: [[a1], [b1], [c1], [a2], [b2], ...]."""
+    out, depth = [], max((len(g) for g in groups), default=0)
+    for k in range(depth):
+        out.extend([g[k]] for g in groups if k < len(g))
+    return out
 
 
 def _report_training(p: Plan, t: TrainUnit, seconds: float, err: str | None, store: RunStore,
@@ -234,8 +242,11 @@ def _train_in_turn(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]],
 
 def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,
                         summary: RunSummary, progress: Progress, log, opts: RunOptions) -> None:
-    """Training groups in one pool of spawned workers, evaluation units in another; a task's units go
-    to the evaluation pool when its group has trained, so no core waits for the slowest task."""
+    """Training units in one pool of spawned workers, evaluation units in another; a unit's episodes go
+    to the evaluation pool as soon as it has trained. Training units are handed out one at a time,
+    round robin over tasks: a task's units share parts (demos, one world model), so neighbours in
+    the queue are of different tasks and rarely wait on each other's part (`atomic_dir` locks it);
+    one group per task would leave the last task's units training in turn on one core."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -243,10 +254,11 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     from harness.training import train_group_in_worker
 
     training = {(t.config_hash, t.task) for g in groups for t in g}
-    log(f"training {len(training)} units of {len(groups)} tasks on {min(opts.workers, len(groups))} worker "
-        f"processes; each task's units are evaluated as soon as it has trained")
+    jobs = round_robin(groups)
+    log(f"training {len(training)} units of {len(groups)} tasks on {min(opts.workers, len(jobs))} worker "
+        f"processes; each unit's episodes are evaluated as soon as it has trained")
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(min(opts.workers, len(groups)), mp_context=ctx) as tpool, \
+    with ProcessPoolExecutor(min(opts.workers, len(jobs)), mp_context=ctx) as tpool, \
             ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=init_worker) as epool:
         futures: dict = {}
 
@@ -254,8 +266,8 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
             for u in units:
                 futures[epool.submit(run_in_worker, u)] = ("eval", u)
 
-        for g in groups:
-            futures[tpool.submit(train_group_in_worker, g, p.run_dir, opts.cache_dir)] = ("train", g)
+        for job in jobs:
+            futures[tpool.submit(train_group_in_worker, job, p.run_dir, opts.cache_dir)] = ("train", job)
         evaluate([u for u in todo if (u.config_hash, u.task) not in training])
         try:
             while futures:

@@ -18,6 +18,7 @@ import json
 import shutil
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -71,17 +72,40 @@ def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
 
 
 def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
-    """Build a folder under a temporary name and rename it into place (a crash leaves no half)."""
+    """Build a folder under a temporary name and rename it into place (a crash leaves no half).
+    Parallel training workers may need the same part at once: an exclusive lock beside the folder
+    makes the second wait for the first and reuse its folder, rather than build it again (or delete
+    the first one's half-built copy)."""
     final = Path(final)
     if final.exists():
         return final
-    tmp = final.with_name(final.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)  # left by an interrupted run: start it again
-    tmp.mkdir(parents=True)
-    build(tmp)
-    tmp.rename(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    lock = final.with_name(f".{final.name}.lock")
+    with _exclusive(lock):
+        if final.exists():  # built by another process while this one waited
+            return final
+        tmp = final.with_name(final.name + ".partial")
+        if tmp.exists():
+            shutil.rmtree(tmp)  # left by an interrupted run: start it again
+        tmp.mkdir(parents=True)
+        build(tmp)
+        tmp.rename(final)
+        # Safe while still held: anyone who opens the lock from now on finds `final` once they hold it.
+        lock.unlink(missing_ok=True)
     return final
+
+
+@contextmanager
+def _exclusive(lock_file: Path):
+    """An advisory lock (flock) held while the block runs; released when the process dies, too."""
+    import fcntl
+
+    with open(lock_file, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 # Bump when a change to how demos or parts are made makes cached ones stale.

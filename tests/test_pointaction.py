@@ -132,6 +132,49 @@ def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_
     assert np.array_equal(x, again)
 
 
+
+def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_path):
+    """xyz_coding 'ray-depth': later frames are log depth ratios along the fixed camera's rays, so a
+    generated point is on its pixel's ray by construction; a reload generates the same bits."""
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import (PointWorldModel, WorldModelConfig, camera_rays,
+                                                 fixed_camera_origin, log_depth_ratio)
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(2)
+    c2w = np.eye(4)
+    c2w[:3, 3] = [0.1, -0.2, 1.5]
+    cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), c2w)
+    depth = np.repeat(rng.uniform(1, 3, (2, 1, 32, 32)).astype(np.float32), 9, axis=1)
+    depth[:, 4:, 8:16, 8:16] *= 0.5  # a patch comes halfway towards the camera
+    xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
+    ratio = log_depth_ratio(xyz, c2w[:3, 3])
+    assert ratio.shape == (2, 8, 32, 32) and np.allclose(ratio[:, 3:, 8:16, 8:16], np.log(0.5), atol=1e-5)
+    assert np.abs(ratio[:, :, 20:]).max() < 1e-5
+    moved = np.stack([c2w, c2w])
+    moved[1, 0, 3] += 0.1
+    with pytest.raises(ValueError, match="fixed camera"):
+        fixed_camera_origin(moved)
+    rgb = rng.integers(0, 255, (2, 9, 32, 32, 3)).astype(np.uint8)
+    torch.manual_seed(0)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+                                                 xyz_coding="ray-depth"))
+    with pytest.raises(ValueError, match="cam2world"):
+        wm.fit(rgb, xyz, ["lift the cube"] * 2)
+    wm.fit(rgb, xyz, ["lift the cube"] * 2, cam2world=np.stack([c2w, c2w]))
+    assert np.allclose(wm.origin, c2w[:3, 3]) and wm.motion_scale == pytest.approx(np.log(2), rel=0.01)
+    _, x = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    origin, rays = camera_rays(cam, (32, 32))
+    assert np.abs(np.cross(x[1:] - origin, rays)).max() < 1e-4 and np.array_equal(x[0], xyz[0, 0])
+    with pytest.raises(ValueError, match="camera="):
+        wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0)
+    wm.save(tmp_path / "wm")
+    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0,
+                                                              camera=cam)
+    assert np.array_equal(x, again)
+    with pytest.raises(ValueError, match="xyz_coding"):
+        WorldModelConfig(xyz_coding="depth")
+
 SUITE = """
 name: pa-test
 version: 1

@@ -67,3 +67,33 @@ def test_unit_ids_hash_what_determines_the_result():
     small = {u.unit_id for u in plan(RunOptions(suite="smoke", profile="small")).units}
     assert {u.unit_id for u in units} <= small
     assert all(u.seed >= 100000 for u in units)
+
+
+def test_workers_building_one_part_at_once_build_it_once(tmp_path):
+    """Parallel training workers share content-addressed parts: the second waits on the first's lock
+    and reuses its folder (without the lock it would build again, or delete the first's half)."""
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from harness.training import atomic_dir
+
+    builds = []
+
+    def build(d):
+        builds.append(threading.get_ident())
+        time.sleep(0.3)
+        (d / "weights").write_text("one")
+
+    with ThreadPoolExecutor(2) as pool:  # flock conflicts between separate open()s, threads included
+        out = list(pool.map(lambda _: atomic_dir(tmp_path / "part-abc", build), range(2)))
+    assert len(builds) == 1 and out[0] == out[1] == tmp_path / "part-abc"
+    assert (tmp_path / "part-abc" / "weights").read_text() == "one"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["part-abc"]  # no half, no lock file left
+
+
+def test_training_jobs_take_tasks_in_turn():
+    from harness.runner import round_robin
+
+    assert round_robin([["a1", "a2", "a3"], ["b1"], ["c1", "c2"]]) == [["a1"], ["b1"], ["c1"], ["a2"], ["c2"], ["a3"]]
+    assert round_robin([]) == []

@@ -85,3 +85,24 @@ def test_unipc_rollout_keeps_the_first_frame_and_is_seeded():
     assert r1.shape == rgb.shape and x1.shape == xyz.shape
     assert torch.equal(r1, r2) and torch.equal(x1, x2)
     assert torch.equal(r1[:, :, :1], rgb[:, :, :1]) and torch.isfinite(r1).all()
+
+
+def test_guidance_scale_one_is_the_text_branch_alone():
+    """At CFG scale 1 the sampler skips the unconditional pass; the rollout is the guided formula's."""
+    from methods.pointaction.video_model import sample_joint
+
+    torch.manual_seed(0)
+    cfg = VideoModelConfig.preset("tiny")
+    model = JointVideoDiT(cfg).eval()
+    with torch.no_grad():
+        model.transformer.proj_out.weight.normal_(0, 0.5)  # a model whose text and null branches differ
+    rgb, xyz = latents(b=1)
+    text, null = torch.randn(1, 3, cfg.text_dim), torch.zeros(1, 3, cfg.text_dim)
+
+    def roll(scale):
+        return torch.cat(sample_joint(model, rgb[:, :, :1], xyz[:, :, :1], 3, text, null, steps=4, cfg_scale=scale,
+                                      gen=torch.Generator().manual_seed(7)), -1)
+
+    one, nearly_one, guided = roll(1.0), roll(1.0 + 1e-6), roll(2.5)
+    assert torch.allclose(one, nearly_one, atol=1e-4)
+    assert not torch.allclose(one, guided, atol=1e-2)

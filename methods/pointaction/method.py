@@ -68,11 +68,14 @@ BUDGETS = {
     # Budgets sized for the ablation's small profile (3 tasks x 7 variants) on 2 cores: the decoder
     # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm). Offline,
     # PickCube, oracle inputs, 10 held-out seeds: 40 demos 5/10; 4 noise draws 7/10; 80 demos 8/10;
-    # 80 demos + 4 draws + the narrower point MLP (half the cost of DP3's 64-128-256) 9/10.
-    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3, noise_draws=4,
+    # 80 demos + 4 draws + the narrower point MLP (half the cost of DP3's 64-128-256) 9/10; with that MLP
+    # the denoiser passes are most of a step, and 2 draws did as well (9/10; 800 steps x 4: 7/10).
+    # The world model samples without text guidance: one instruction per task leaves CFG nothing to
+    # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
+    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128]),
                   world=dict(preset="small", codec_channels=16, codec_steps=150, rgb_steps=200, joint_steps=200,
-                             spatial_factor=8, latent_channels=16),
+                             spatial_factor=8, latent_channels=16, cfg_scale=1.0),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
     "paper": dict(decoder=dict(preset="paper", steps=100_000, batch=128),
                   world=dict(preset="paper", spatial_factor=8, latent_channels=16),
@@ -115,8 +118,9 @@ class PointActionMethod(Method):
     needs_training = True
     # 2: decoder actions scaled to [-1, 1] by their range (DDIM clips there); 3: decoder jitter 0.01,
     # world model codes XYZ as mu-law companded changes from the first frame; 4: decoder EMA weights and
-    # noise draws, demos settle past success (harness.training.CACHE_VERSION 2).
-    version = 4
+    # noise draws, demos settle past success (harness.training.CACHE_VERSION 2); 5: small budget 2 noise
+    # draws and no text guidance.
+    version = 5
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -155,17 +159,18 @@ class PointActionMethod(Method):
             from harness.training import atomic_dir  # noqa: I001
 
             if not folder.exists():
-                t = time.perf_counter()
-                request.log(f"[pointaction {request.task}] training {kind} ({spec})")
 
                 def build_with_provenance(d: Path) -> None:
+                    # Called only if this process builds it (another worker may have, meanwhile).
+                    t = time.perf_counter()
+                    request.log(f"[pointaction {request.task}] training {kind} ({spec})")
                     build(d)
+                    timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
                     (d / "made_from.json").write_text(json.dumps(
                         {"kind": kind, "spec": spec, "task": request.task, "demos": str(request.demos),
-                         "seed": request.seed, "train_s": round(time.perf_counter() - t, 2)}, indent=2))
+                         "seed": request.seed, "train_s": timings[f"{kind}_s"]}, indent=2))
 
                 atomic_dir(folder, build_with_provenance)
-                timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
             paths[kind] = str(folder.resolve())
             return folder
 
@@ -375,7 +380,8 @@ def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, fol
     wm = PointWorldModel(WorldModelConfig.preset(spec["preset"], **over))
     rgb = np.stack([c["rgb"] for c in clips])
     xyz = np.stack([c["xyz"] for c in clips])
-    wm.fit(rgb, xyz, [instruction] * len(clips), seed=seed, log=log)
+    wm.fit(rgb, xyz, [instruction] * len(clips), seed=seed, log=log,
+           cam2world=np.stack([c["cam2world"] for c in clips]))
     wm.save(folder)
 
 

@@ -190,14 +190,18 @@ def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch
     first = torch.cat([first_rgb, first_xyz], dim=-1)
     x = torch.randn((b, c, frames, h, 2 * w), generator=gen)
     x[:, :, :1] = first
+    guided = cfg_scale != 1.0  # at scale 1 the guided velocity is the text branch's: skip the null one
     for t in sched.timesteps:
         levels = torch.full((b, frames), float(t))
         levels[:, 0] = 0.0  # the history frame is clean
-        both = model(torch.cat([x[..., :w]] * 2), torch.cat([x[..., w:]] * 2), torch.cat([levels] * 2),
-                     torch.cat([text, null_text]))
-        v = torch.cat(both, dim=-1)
-        v_text, v_null = v[:b], v[b:]
-        v = v_null + cfg_scale * (v_text - v_null)
+        if guided:
+            both = model(torch.cat([x[..., :w]] * 2), torch.cat([x[..., w:]] * 2), torch.cat([levels] * 2),
+                         torch.cat([text, null_text]))
+            v = torch.cat(both, dim=-1)
+            v_text, v_null = v[:b], v[b:]
+            v = v_null + cfg_scale * (v_text - v_null)
+        else:
+            v = torch.cat(model(x[..., :w], x[..., w:], levels, text), dim=-1)
         x = sched.step(v, t, x).prev_sample
         x[:, :, :1] = first
     return x[..., :w], x[..., w:]

@@ -52,6 +52,14 @@ WM_PRESETS = {
 }
 
 
+# How the light codec sees XYZ frames after the first (module docstring): "change" codes each axis'
+# metric change from frame 0; "ray-depth" codes the log ratio of each pixel's depth along its (fixed)
+# camera ray to frame 0's, so a generated point is on its ray by construction and an uncertain pixel
+# blends depths geometrically (an arm that may or may not arrive in front of a floor 10 m away is
+# predicted in between on a log scale, not 10 cm in front of the floor), which is what AbsRel scores.
+XYZ_CODINGS = ("change", "ray-depth")
+
+
 @dataclass(frozen=True)
 class WorldModelConfig:
     model: str = "tiny"
@@ -59,6 +67,7 @@ class WorldModelConfig:
     latent_channels: int = 8
     spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
+    xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
     codec_steps: int = 150
     rgb_steps: int = 120
     joint_steps: int = 120
@@ -70,6 +79,10 @@ class WorldModelConfig:
     text_dropout: float = 0.1
     text_encoder: str = "hashed"  # "umt5" with text_encoder_path: Wan's real text encoder
     text_encoder_path: str = ""
+
+    def __post_init__(self) -> None:
+        if self.xyz_coding not in XYZ_CODINGS:
+            raise ValueError(f"world model xyz_coding {self.xyz_coding!r}: choose one of {list(XYZ_CODINGS)}")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "WorldModelConfig":
@@ -133,6 +146,25 @@ def expand(coded: np.ndarray, scale: float) -> np.ndarray:
     return (np.sign(y) * r * np.expm1(np.abs(y) * np.log1p(scale / r))).astype(np.float32)
 
 
+def log_depth_ratio(xyz: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(N, T, H, W, 3) world points -> (N, T-1, H, W) log(depth_t / depth_0) of each pixel along its ray
+    from the camera centre `origin`; 0 where either frame has no depth return."""
+    d = np.linalg.norm(np.asarray(xyz, np.float64) - np.asarray(origin, np.float64), axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.log(d[:, 1:] / d[:, :1])
+    return np.where(np.isfinite(ratio), ratio, 0.0).astype(np.float32)
+
+
+def fixed_camera_origin(cam2worlds: np.ndarray) -> np.ndarray:
+    """The one camera centre of clips from a fixed camera, (N, 4, 4) -> (3,); ray-depth coding needs it."""
+    origins = np.asarray(cam2worlds, np.float64)[:, :3, 3]
+    if np.abs(origins - origins[0]).max() > 1e-4:
+        raise ValueError("world model xyz_coding 'ray-depth' needs one fixed camera, but the demo clips' "
+                         f"camera centres differ by up to {np.abs(origins - origins[0]).max():.3g} m; "
+                         "use xyz_coding 'change'")
+    return origins[0]
+
+
 def camera_rays(camera, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """A fixed camera's centre (3,) and each pixel's unit viewing ray (H, W, 3), world frame."""
     from tasks.pointmaps import depth_to_xyz
@@ -165,7 +197,8 @@ class PointWorldModel:
         self.stats = {"rgb_mean": [0.0] * cfg.latent_channels, "rgb_std": [1.0] * cfg.latent_channels,
                       "xyz_mean": [0.0] * cfg.latent_channels, "xyz_std": [1.0] * cfg.latent_channels}
         self.lora = False
-        self.motion_scale = 0.01  # metres: the largest coded XYZ change (fit_motion_scale)
+        self.motion_scale = 0.01  # the largest coded XYZ change (fit_motion_scale): metres, or log depth ratio
+        self.origin: np.ndarray | None = None  # ray-depth coding: the fixed camera's centre, world frame
 
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
@@ -183,7 +216,12 @@ class PointWorldModel:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> (N, 3, T, H, W) each as the codec sees them."""
         rgb_c = referenced(_video(rgb_to_unit(rgb)))
         xyz = np.asarray(xyz, np.float32)
-        change = compand(np.nan_to_num(xyz[:, 1:] - xyz[:, :1], nan=0.0), self.motion_scale)
+        if self.cfg.xyz_coding == "ray-depth":
+            # One channel of information; repeated on the codec's three (its XYZ path is 3-channel for the
+            # absolute first frame and the Wan VAE), and the three decoded copies are averaged.
+            change = np.repeat(compand(log_depth_ratio(xyz, self.origin), self.motion_scale)[..., None], 3, -1)
+        else:
+            change = compand(np.nan_to_num(xyz[:, 1:] - xyz[:, :1], nan=0.0), self.motion_scale)
         xyz_c = torch.cat([_video(self._norm_xyz(xyz[:, :1])), _video(change)], dim=2)
         return rgb_c, xyz_c
 
@@ -208,21 +246,40 @@ class PointWorldModel:
         rgb = unreferenced(rgb, first_rgb)
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
         change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"), ref_xyz)[:, :, 1:]
-        later = first + expand(change.permute(0, 2, 3, 4, 1).numpy(), self.motion_scale)
-        if camera is not None:
-            later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
+        change = change.permute(0, 2, 3, 4, 1).numpy()
+        if self.cfg.xyz_coding == "ray-depth":
+            if camera is None:
+                raise ValueError("world model with xyz_coding 'ray-depth' decodes along the camera's rays: "
+                                 "pass camera= (the observation's CameraSpec)")
+            origin, rays = camera_rays(camera, change.shape[2:4])
+            depth0 = np.linalg.norm(first - origin, axis=-1, keepdims=True)
+            depth = depth0 * np.exp(expand(change.mean(-1, keepdims=True), self.motion_scale))
+            later = (origin + depth * rays).astype(np.float32)
+        else:
+            later = first + expand(change, self.motion_scale)
+            if camera is not None:
+                later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
     # -- training --------------------------------------------------------------------------
-    def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print) -> dict:
-        """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip. Returns timings (s) and losses."""
+    def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print,
+            cam2world: np.ndarray | None = None) -> dict:
+        """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip; cam2world (N, 4, 4): each clip's
+        camera pose (ray-depth coding needs it). Returns timings (s) and losses."""
         cfg, out = self.cfg, {}
         gen = torch.Generator().manual_seed(seed)
         torch.manual_seed(seed)
         self.xyz_norm = fit_4dnex(xyz)
         t0 = time.perf_counter()
         # Codec on 9-frame windows (its receptive field is one latent frame, so windows suffice).
-        self.motion_scale = fit_motion_scale(xyz)
+        if cfg.xyz_coding == "ray-depth":
+            if cam2world is None:
+                raise ValueError("world model xyz_coding 'ray-depth': fit needs cam2world= (the clips' camera poses)")
+            self.origin = fixed_camera_origin(cam2world)
+            ratio = log_depth_ratio(xyz, self.origin)
+            self.motion_scale = fit_motion_scale(np.concatenate([np.zeros_like(ratio[:, :1]), ratio], 1)[..., None])
+        else:
+            self.motion_scale = fit_motion_scale(xyz)
         rgb_u, xyz_u = self._coded(rgb, xyz)
         both = torch.cat([rgb_u, xyz_u])
         s = cfg.codec().temporal_factor
@@ -294,6 +351,7 @@ class PointWorldModel:
         (directory / "world_model.json").write_text(json.dumps({
             "config": asdict(self.cfg), "lora": self.lora, "latent_stats": self.stats,
             "motion_scale": self.motion_scale,
+            "origin": None if self.origin is None else self.origin.tolist(),
             "xyz_norm": {"low": n.low.tolist(), "high": n.high.tolist(), "centre": n.centre.tolist(),
                          "scale": n.scale}}, indent=2))
 
@@ -312,6 +370,7 @@ class PointWorldModel:
         wm.xyz_norm = XYZNorm(np.array(n["low"]), np.array(n["high"]), np.array(n["centre"]), float(n["scale"]))
         wm.stats = meta["latent_stats"]
         wm.motion_scale = float(meta["motion_scale"])
+        wm.origin = None if meta.get("origin") is None else np.array(meta["origin"], np.float64)
         return wm
 
 
