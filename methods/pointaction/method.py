@@ -69,7 +69,8 @@ BUDGETS = {
     # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm). Offline,
     # PickCube, oracle inputs, 10 held-out seeds: 40 demos 5/10; 4 noise draws 7/10; 80 demos 8/10;
     # 80 demos + 4 draws + the narrower point MLP (half the cost of DP3's 64-128-256) 9/10; with that MLP
-    # the denoiser passes are most of a step, and 2 draws did as well (9/10; 800 steps x 4: 7/10).
+    # the denoiser passes are most of a step, and 2 draws did as well (9/10; 800 steps x 4: 7/10; on 30
+    # held-out seeds 2 draws 20/30, 4 draws 21/30: PickCube's true rate is near 70 % either way).
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
     "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3, noise_draws=2,
