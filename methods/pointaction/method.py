@@ -160,7 +160,6 @@ class PointActionMethod(Method):
             from harness.training import atomic_dir  # noqa: I001
 
             if not folder.exists():
-
                 def build_with_provenance(d: Path) -> None:
                     # Called only if this process builds it (another worker may have, meanwhile).
                     t = time.perf_counter()

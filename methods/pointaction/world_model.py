@@ -127,7 +127,12 @@ CHANGE_RESOLUTION = 1e-3
 def fit_motion_scale(xyz: np.ndarray, pct: float = 99.9) -> float:
     """Metres that map to 1 in the coded XYZ changes: a high percentile of the per-axis change of the
     points that move at all (most pixels do not; the few above it are clipped)."""
-    change = np.abs(np.asarray(xyz[:, 1:], np.float32) - np.asarray(xyz[:, :1], np.float32))
+    return moving_scale(np.asarray(xyz[:, 1:], np.float32) - np.asarray(xyz[:, :1], np.float32), pct)
+
+
+def moving_scale(change: np.ndarray, pct: float = 99.9) -> float:
+    """A high percentile of |change| over the entries that change at all (at least 0.01)."""
+    change = np.abs(change)
     moving = change[np.isfinite(change) & (change > 1e-4)]
     return float(max(np.percentile(moving, pct), 0.01)) if moving.size else 0.01
 
@@ -276,8 +281,7 @@ class PointWorldModel:
             if cam2world is None:
                 raise ValueError("world model xyz_coding 'ray-depth': fit needs cam2world= (the clips' camera poses)")
             self.origin = fixed_camera_origin(cam2world)
-            ratio = log_depth_ratio(xyz, self.origin)
-            self.motion_scale = fit_motion_scale(np.concatenate([np.zeros_like(ratio[:, :1]), ratio], 1)[..., None])
+            self.motion_scale = moving_scale(log_depth_ratio(xyz, self.origin))
         else:
             self.motion_scale = fit_motion_scale(xyz)
         rgb_u, xyz_u = self._coded(rgb, xyz)
