@@ -83,9 +83,13 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
         conv = state.ee_converter(task) if ee else None
         repeat = max(1, round(chunk.dt / spec.control_dt)) if ee else 1
         t = time.perf_counter()
-        for row in chunk.actions:
-            for _ in range(repeat):
-                result = task.step(conv.native(row, obs) if ee else row)
+        last = len(chunk.actions) - 1
+        for i, row in enumerate(chunk.actions):
+            for r in range(repeat):
+                # Cameras only where the next chunk is planned: a policy reads images in act() alone,
+                # and the physics is the same either way (Task.step).
+                observe = i == last and r == repeat - 1
+                result = task.step(conv.native(row, obs) if ee else row, observe=observe)
                 obs, steps = result.obs, steps + 1
                 if result.success or steps >= spec.horizon:  # success at any step ends it (robomimic)
                     break

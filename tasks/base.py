@@ -74,7 +74,10 @@ class Task:
     def reset(self, seed: int) -> Observation:
         raise NotImplementedError
 
-    def step(self, action: np.ndarray) -> StepResult:
+    def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
+        """One control step. `observe=False` skips the cameras for this step (the observation then has
+        proprio and privileged state only): the physics is the same, and a runner that reads images
+        only where a policy plans (the last step of a chunk) saves most of the rendering."""
         raise NotImplementedError
 
     def close(self) -> None:

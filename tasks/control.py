@@ -119,11 +119,11 @@ class EEPoseTask:
         self._obs = self.inner.reset(seed)
         return self._obs
 
-    def step(self, action: np.ndarray) -> StepResult:
+    def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
         a = np.asarray(action, np.float32).reshape(-1)
         result = None
-        for _ in range(self.k):
-            result = self.inner.step(self.conv.native(a, self._obs))
+        for i in range(self.k):
+            result = self.inner.step(self.conv.native(a, self._obs), observe=observe and i == self.k - 1)
             self._obs = result.obs
             if result.success:
                 break

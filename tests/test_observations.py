@@ -126,3 +126,33 @@ def test_observation_fields_and_dtypes(pickcube_render, lift_render):
         assert obs.xyz.shape == (h, w, 3) and obs.robot_mask.dtype == bool
         assert obs.proprio.shape == (task.spec.proprio_dim,)
         assert obs.instruction == task.instruction
+
+
+@pytest.mark.parametrize("fixture", ["pickcube_render", "lift_render"])
+def test_unobserved_steps_change_nothing_but_the_cameras(fixture, request):
+    """step(observe=False) skips the cameras; every observed step equals what the simulator's own
+    step (cameras on throughout) returns, images, masks and state alike."""
+    task = request.getfixturevalue(fixture)
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(task.spec.action_low, task.spec.action_high) * 0.3 for _ in range(10)]
+
+    def raw_step(a):  # the simulator's step as it comes, cameras rendering every step
+        out = task.env.step(task.check_action(a))
+        return task._observation(out[0])
+
+    task.reset(7)
+    every = [raw_step(a) for a in actions]
+    task.reset(7)
+    sparse = [task.step(a, observe=(i % 4 == 3)).obs for i, a in enumerate(actions)]
+    for i, (full, obs) in enumerate(zip(every, sparse)):
+        # State on every step: an ee_pose converter reads it between the observed steps.
+        np.testing.assert_array_equal(obs.proprio, full.proprio, err_msg=f"step {i}: proprio")
+        for key, value in full.privileged.items():
+            np.testing.assert_array_equal(obs.privileged[key], value, err_msg=f"step {i}: {key}")
+        if i % 4 != 3:
+            assert obs.rgb is None and obs.xyz is None
+            continue
+        for field in ("rgb", "depth", "xyz", "robot_mask"):
+            np.testing.assert_array_equal(getattr(obs, field), getattr(full, field), err_msg=f"step {i}: {field}")
+    task.reset(7)  # leave the shared task with its cameras on
+    assert task.step(actions[0]).obs.rgb is not None

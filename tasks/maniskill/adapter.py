@@ -49,6 +49,7 @@ class ManiSkillTask(Task):
                       max_episode_steps=10 * self.horizon)
         if self.options.render:
             kwargs["sensor_configs"] = dict(width=w, height=h)
+        self._obs_mode = obs_mode
         try:
             self.env = gym.make(self.env_id, **kwargs)
         except Exception as e:  # SAPIEN raises RuntimeError for a missing Vulkan device
@@ -99,9 +100,18 @@ class ManiSkillTask(Task):
         for sub, ambient in zip(u.scene.sub_scenes, self._ambient):
             sub.ambient_light = (ambient * look.light_scale).tolist()
 
-    def step(self, action: np.ndarray) -> StepResult:
-        obs, _, _, _, info = self.env.step(self.check_action(action))
-        return StepResult(self._observation(obs), bool(_np(info["success"])))
+    def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
+        u = self.env.unwrapped
+        images = self.options.render and observe
+        if self.options.render and not observe:
+            # ManiSkill renders in get_obs at the end of step, by obs_mode: a state-only step renders
+            # nothing and leaves the simulation as it is (the next observing step renders as usual).
+            u._obs_mode = "state_dict"
+        try:
+            obs, _, _, _, info = self.env.step(self.check_action(action))
+        finally:
+            u._obs_mode = self._obs_mode
+        return StepResult(self._observation(obs, images), bool(_np(info["success"])))
 
     def close(self) -> None:
         self.env.close()
@@ -116,10 +126,10 @@ class ManiSkillTask(Task):
             out[f"{name}_pose"] = np.concatenate([_np(pose.p), _np(pose.q)]).astype(np.float32)
         return out
 
-    def _observation(self, obs: dict) -> Observation:
+    def _observation(self, obs: dict, images: bool = True) -> Observation:
         proprio = np.concatenate([_np(obs["agent"]["qpos"]), _np(obs["extra"]["tcp_pose"])]).astype(np.float32)
         fields: dict = {}
-        if self.options.render:
+        if self.options.render and images:
             sensor = obs["sensor_data"][CAMERA]
             param = obs["sensor_param"][CAMERA]
             world2cam = np.eye(4)

@@ -64,6 +64,7 @@ class RobosuiteTask(Task):
             if render:
                 self._place_camera()
                 self._fast_render_context()
+            self._cameras_on = True
             self.env.reset()
         except Exception as e:
             raise mujoco_failure(e) from e
@@ -129,12 +130,34 @@ class RobosuiteTask(Task):
             _set_rng(sampler, rng)
         if self.options.regime == "ood-env":
             self._apply_appearance(ood_appearance(seed))  # before reset, so its render shows it
+        self._cameras(True)
         obs = self.env.reset()
         return self._observation(obs)
 
-    def step(self, action: np.ndarray) -> StepResult:
+    def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
+        # robosuite renders enabled cameras inside step; they are kept off there and, where the step is
+        # observed, sampled once at its end, which is what a step with them on returns
+        # (tests/test_observations.py). Only the cameras are sampled: forcing every observable would
+        # shift the proprio sensors' sampling clock and the next steps would read stale poses.
+        self._cameras(False)
         obs, _, _, _ = self.env.step(self.check_action(action))
-        return StepResult(self._observation(obs), bool(self.success()))
+        if observe and self.options.render:
+            self._cameras(True)
+            for observable in self._camera_observables():  # image first: it caches the depth it renders
+                observable.update(timestep=0.0, obs_cache=self.env._obs_cache, force=True)
+            obs = self.env._get_observations()
+        return StepResult(self._observation(obs, observe), bool(self.success()))
+
+    def _camera_observables(self) -> list:
+        return [o for name, o in self.env._observables.items() if name.startswith(f"{self.camera}_")]
+
+    def _cameras(self, on: bool) -> None:
+        """Switch the camera observables on or off (no-op without rendering)."""
+        if not self.options.render or on == self._cameras_on:
+            return
+        for observable in self._camera_observables():
+            observable.set_enabled(on)
+        self._cameras_on = on
 
     def success(self) -> bool:
         """The simulator's own success test; a task with another goal in the same scene overrides it."""
@@ -160,10 +183,10 @@ class RobosuiteTask(Task):
         return CameraSpec(intrinsics=np.asarray(cu.get_camera_intrinsic_matrix(self.env.sim, self.camera, h, w)),
                           cam2world=np.asarray(cu.get_camera_extrinsic_matrix(self.env.sim, self.camera)))
 
-    def _observation(self, obs: dict) -> Observation:
+    def _observation(self, obs: dict, images: bool = True) -> Observation:
         proprio = np.concatenate([np.asarray(obs[k]).reshape(-1) for k in PROPRIO_KEYS]).astype(np.float32)
         fields: dict = {}
-        if self.options.render:
+        if self.options.render and images:
             c = self.camera
             # robosuite returns images in the OpenGL convention (bottom row first): flip back.
             rgb = np.ascontiguousarray(obs[f"{c}_image"][::-1])
