@@ -40,8 +40,8 @@ def measure(name: str, render: bool, steps: int, size: int, observe_every: int =
         task.step(rng.uniform(task.spec.action_low, task.spec.action_high), observe=(i + 1) % observe_every == 0)
     rate = steps / (time.perf_counter() - t)
     task.close()
-    return {"task": name, "render": render, "observe_every": observe_every, "build_s": round(build, 2), "reset_s": round(reset, 3),
-            "steps_per_s": round(rate, 1)}
+    return {"task": name, "render": render, "observe_every": observe_every, "build_s": round(build, 2),
+            "reset_s": round(reset, 3), "steps_per_s": round(rate, 1)}
 
 
 def main() -> None:
