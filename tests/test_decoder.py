@@ -116,6 +116,15 @@ def test_every_ablation_input_runs_through_the_decoder():
         DecoderConfig(inputs=("depth",))
 
 
+def test_frame_width_sets_the_rgb_cnn_and_survives_a_checkpoint(tmp_path):
+    cfg = DecoderConfig.preset("tiny", state_dim=4, inputs=("rgb",), frame_width=8)
+    model = PointActionDecoder(cfg)
+    convs = [m for m in model.encoders["rgb"].modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [8, 16, 32]
+    save_decoder(model, tmp_path)
+    assert load_decoder(tmp_path).cfg.frame_width == 8
+
+
 def test_save_load_round_trip_is_bit_exact(tmp_path):
     cfg, data = synthetic(n=2)
     model = PointActionDecoder(cfg)

@@ -48,6 +48,7 @@ class DecoderConfig:
     heads: int = 2
     point_feature: int = 32
     point_widths: tuple[int, ...] = (64, 128, 256)  # the shared per-point MLP (3D Diffusion Policy's)
+    frame_width: int = 32  # the RGB inputs' CNN: channels of its first layer (then 2x, 4x)
     train_steps: int = 100
     infer_steps: int = 10
     point_dropout: float = 0.2
@@ -99,7 +100,7 @@ class PointActionDecoder(nn.Module):
         # One encoder per input (robot and scene points get separate weights: "two encoders").
         self.encoders = nn.ModuleDict({
             name: (PointNetEncoder(cfg.point_widths, out_dim=cfg.point_feature) if name in POINT_INPUTS
-                   else FrameCNN(cfg.point_feature))
+                   else FrameCNN(cfg.point_feature, cfg.frame_width))
             for name in cfg.inputs})
         self.inp = nn.Linear(cfg.action_dim + cfg.point_feature * len(cfg.inputs), cfg.hidden)
         self.pos = nn.Parameter(torch.zeros(1, cfg.chunk, cfg.hidden))

@@ -65,16 +65,17 @@ BUDGETS = {
                  world=dict(preset="tiny", codec_steps=60, rgb_steps=40, joint_steps=40, spatial_factor=8,
                             latent_channels=16),
                  segmenter=dict(preset="tiny", steps=80), depth=dict(preset="tiny", steps=80)),
-    # Budgets sized for the ablation's small profile (3 tasks x 7 variants) on 2 cores: the decoder
-    # needs about 1200 steps (400 left it 3-4 cm off on held-out seeds, 1200 about 1-2 cm). Offline,
-    # PickCube, oracle inputs, 10 held-out seeds: 40 demos 5/10; 4 noise draws 7/10; 80 demos 8/10;
-    # 80 demos + 4 draws + the narrower point MLP (half the cost of DP3's 64-128-256) 9/10; with that MLP
-    # the denoiser passes are most of a step, and 2 draws did as well (9/10; 800 steps x 4: 7/10; on 30
-    # held-out seeds 2 draws 20/30, 4 draws 21/30: PickCube's true rate is near 70 % either way).
+    # Budgets sized for the ablation's small profile (3 tasks x 7 variants) on 2 cores. The decoder's
+    # precision grows with the examples it has encoded (PickCube, oracle inputs, 80 demos, 30 held-out
+    # seeds): 1200 steps of 8 x 64 points 20/30, 1800 23/30, 2400 25/30; 2400 steps of 4 (as many
+    # examples as 1200 x 8) 20/30, so steps alone do not do it. 32 points per frame did as well as 64
+    # (2400 steps: 25/30, and 25/30 on the next 30 seeds) at half the encoder's cost, and a half-width
+    # CNN for the RGB inputs pays for the rest: 2400 steps cost about 1.2x what 1200 did. Noise draws
+    # per encoded example: 2 (1 draw: 21/30 at 2400 steps, 23/30 at 3600; at 1200 steps 4 draws 21/30).
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
-    "small": dict(decoder=dict(preset="small", steps=1200, batch=8, n_points=64, lr=1e-3, noise_draws=2,
-                               point_widths=[32, 64, 128]),
+    "small": dict(decoder=dict(preset="small", steps=2400, batch=8, n_points=32, lr=1e-3, noise_draws=2,
+                               point_widths=[32, 64, 128], frame_width=16),
                   world=dict(preset="small", codec_channels=16, codec_steps=150, rgb_steps=200, joint_steps=200,
                              spatial_factor=8, latent_channels=16, cfg_scale=1.0),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -120,8 +121,8 @@ class PointActionMethod(Method):
     # 2: decoder actions scaled to [-1, 1] by their range (DDIM clips there); 3: decoder jitter 0.01,
     # world model codes XYZ as mu-law companded changes from the first frame; 4: decoder EMA weights and
     # noise draws, demos settle past success (harness.training.CACHE_VERSION 2); 5: small budget 2 noise
-    # draws and no text guidance.
-    version = 5
+    # draws and no text guidance; 6: small decoders 2400 steps, 32 points, half-width RGB CNN.
+    version = 6
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -343,7 +344,8 @@ def _instruction(demos: Path) -> str:
     return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
 
 
-DECODER_SPEC_KEYS = ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws")  # budget -> DecoderConfig
+# Budget keys that are DecoderConfig fields.
+DECODER_SPEC_KEYS = ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws", "frame_width")
 
 
 def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
