@@ -28,7 +28,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -344,8 +344,6 @@ def _instruction(demos: Path) -> str:
     return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
 
 
-# Budget keys that are DecoderConfig fields.
-DECODER_SPEC_KEYS = ("n_points", "lr", "point_widths", "jitter", "ema_power", "noise_draws", "frame_width")
 
 
 def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
@@ -355,9 +353,12 @@ def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) 
                                              train_decoder)
 
     state_dim = clips[0]["state"].shape[-1]
+    # Every budget key that names a DecoderConfig field overrides the preset (those set here excepted).
+    fixed = {"inputs", "action_dim", "state_dim", "chunk"}
+    tuned = {f.name for f in fields(DecoderConfig)} - fixed
     cfg = DecoderConfig.preset(spec["preset"], inputs=tuple(spec["inputs"]), action_dim=action_space.DIM,
                                state_dim=state_dim, chunk=spec["frames"],
-                               **{k: spec[k] for k in DECODER_SPEC_KEYS if k in spec})
+                               **{k: v for k, v in spec.items() if k in tuned})
     windowed = spec.get("shifts", 0) > 0
     data: dict[str, list] = {"actions": [], "state": []}
     for c in clips:
