@@ -175,6 +175,80 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
     with pytest.raises(ValueError, match="xyz_coding"):
         WorldModelConfig(xyz_coding="depth")
 
+def test_snap_to_background_puts_in_between_depths_on_a_surface():
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import camera_rays, snap_to_background, static_background
+
+    cam = CameraSpec(np.array([[10.0, 0, 3], [0, 10.0, 0.5], [0, 0, 1]]), np.eye(4))
+    origin, rays = camera_rays(cam, (1, 6))
+    d0 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 2.98])
+    background = np.full((1, 6), 3.0, np.float32)
+    dp = np.array([1.9, 1.4, 1.1, 0.5, 4.0, 2.5])  # 45 %, 20 %, 5 % of the gap; nearer; beyond; no gap
+    first = (origin + d0[None, None, :, None] * rays)[None]
+    later = (origin + dp[None, None, :, None] * rays)[None]
+    out = snap_to_background(later, first, origin, rays, background, 0.3)
+    depth = np.linalg.norm(out - origin, axis=-1)[0, 0, 0]
+    assert np.allclose(depth, [3.0, 1.0, 1.1, 0.5, 3.0, 2.5], atol=1e-5)
+    assert np.abs(np.cross(out - origin, rays)).max() < 1e-5  # still on the rays
+    xyz = np.stack([origin + d[..., None] * rays for d in (np.full((1, 6), 1.0), np.full((1, 6), 3.0))])[None]
+    xyz[0, :, 0, 0] = np.nan  # a pixel that never has a return
+    bg = static_background(xyz, origin)
+    assert bg[0, 0] == 0 and np.allclose(bg[0, 1:], 3.0, atol=1e-5)
+
+
+def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpoint(tmp_path):
+    """A fixed camera's demos give the static background (the farthest depth each pixel shows); with
+    background_snap on, generated points are on a surface or left as generated, and a reload generates
+    the same bits."""
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(3)
+    c2w = np.eye(4)
+    c2w[:3, 3] = [0.1, -0.2, 0.3]  # not the origin: the stored centre must be the camera's
+    cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), c2w)
+    depth = np.repeat(rng.uniform(2, 3, (3, 1, 32, 32)).astype(np.float32), 9, axis=1)
+    depth[:, :5, 4:12, 4:12] = 1.0  # something in front of the background moves away
+    xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
+    rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
+    torch.manual_seed(0)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+                                                 background_snap=0.3))
+    wm.fit(rgb, xyz, ["lift the cube"] * 3, cam2world=np.stack([c2w] * 3))
+    origin, rays = camera_rays(cam, (32, 32))
+    assert np.allclose(wm.background_origin, c2w[:3, 3])
+    assert np.allclose(wm.background, np.linalg.norm(xyz - origin, axis=-1).max(axis=(0, 1)), atol=1e-5)
+    _, x = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    d0 = np.linalg.norm(xyz[0, 0] - origin, axis=-1)
+    d = np.linalg.norm(x[1:] - origin, axis=-1)
+    frac = (d - d0) / (wm.background - d0)
+    gap = (wm.background - d0 > 0.05)[None].repeat(8, 0)
+    assert gap.sum() > 0 and not ((frac > 0.1) & (frac < 0.3 - 1e-4) & gap).any()  # nothing left mid-gap
+    wm.save(tmp_path / "wm")
+    again = PointWorldModel.load(tmp_path / "wm")
+    assert np.array_equal(again.background, wm.background) and np.array_equal(again.background_origin, c2w[:3, 3])
+    assert np.array_equal(again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)[1], x)
+    moved = np.stack([c2w] * 3)
+    moved[1, 0, 3] = 0.5
+    other = PointWorldModel(wm.cfg)
+    other.fit(rgb, xyz, ["lift the cube"] * 3, cam2world=moved, log=lambda m: None)
+    assert other.background is None
+    with pytest.raises(ValueError, match="background_snap"):
+        WorldModelConfig(background_snap=1.5)
+
+
+def test_world_model_dit_size_can_differ_from_the_codecs():
+    from methods.pointaction.world_model import WorldModelConfig
+
+    small = WorldModelConfig.preset("small")
+    assert small.video().layers == 8 and small.video().latent_channels == small.latent_channels
+    mixed = WorldModelConfig.preset("small", dit="tiny")
+    assert mixed.video().layers == 4 and mixed.codec() == small.codec()
+    with pytest.raises(ValueError, match="dit 'tny'"):
+        WorldModelConfig.preset("small", dit="tny")
+
+
 SUITE = """
 name: pa-test
 version: 1

@@ -37,6 +37,7 @@ import torch
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
 from methods.common.codec import LightCodec, LightCodecConfig
 from methods.pointaction.text_encoder import make_text_encoder
+from methods.pointaction.video_model import PRESETS as DIT_PRESETS
 from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
                                              make_backbone, rgb_flow_matching_loss, sample_joint)
 from tasks.pointmap_pipeline import XYZNorm, fit_4dnex
@@ -68,6 +69,13 @@ class WorldModelConfig:
     spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
+    # Generated depths inside the gap between a pixel's first-frame surface and the static background
+    # behind it are put on one of the two (snap_to_background); 0: off.
+    background_snap: float = 0.0
+    # The DiT's size preset where it differs from `model`'s ("": the same). PickCube, 5 held-out seeds,
+    # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0185 / 0.376, the tiny one at 1600 + 1600
+    # (about the same CPU time) 0.0192 / 0.371; persistence 0.0159 / 0.374.
+    dit: str = ""
     codec_steps: int = 150
     rgb_steps: int = 120
     joint_steps: int = 120
@@ -83,13 +91,19 @@ class WorldModelConfig:
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
             raise ValueError(f"world model xyz_coding {self.xyz_coding!r}: choose one of {list(XYZ_CODINGS)}")
+        if self.dit and self.dit not in DIT_PRESETS:
+            raise ValueError(f"world model dit {self.dit!r}: a DiT size preset, one of {sorted(DIT_PRESETS)}, "
+                             "or '' for the model's own")
+        if not 0 <= self.background_snap < 1:
+            raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
+                             "(0: off)")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "WorldModelConfig":
         return preset(cls, WM_PRESETS, model, **overrides)
 
     def video(self) -> VideoModelConfig:
-        return VideoModelConfig.preset(self.model, latent_channels=self.latent_channels)
+        return VideoModelConfig.preset(self.dit or self.model, latent_channels=self.latent_channels)
 
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
@@ -188,6 +202,38 @@ def onto_rays(xyz: np.ndarray, origin: np.ndarray, rays: np.ndarray) -> np.ndarr
     return (origin + t * rays).astype(np.float32)
 
 
+# A pixel counts as having something in front of its background where the two are this far apart (m).
+MIN_GAP = 0.05
+
+
+def static_background(xyz: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(N, T, H, W, 3) world points of one fixed camera's clips -> (H, W) the farthest depth each pixel
+    shows along its ray in any frame: the static scene (table, floor) behind whatever moves over it.
+    0 where a pixel never has a depth return."""
+    d = np.linalg.norm(np.asarray(xyz, np.float64) - np.asarray(origin, np.float64), axis=-1)
+    d = np.where(np.isfinite(d), d, -np.inf).max(axis=(0, 1))
+    return np.where(np.isfinite(d), d, 0.0).astype(np.float32)
+
+
+def snap_to_background(later: np.ndarray, first: np.ndarray, origin: np.ndarray, rays: np.ndarray,
+                       background: np.ndarray, threshold: float) -> np.ndarray:
+    """Generated points (N, T, H, W, 3) on their rays -> the same, with depths that fall inside the gap
+    between the pixel's first-frame surface `first` (N, 1, H, W, 3) and its static `background` (H, W)
+    put on a surface: beyond `threshold` of the gap onto the background (what was in front moved away),
+    beyond a third of it back onto the first frame's surface, nearer than that left as generated (a
+    small motion of the surface itself).
+    Why: a codec or model unsure whether the arm left a pixel predicts a depth in between, a point in
+    mid-air where nothing is; Chamfer distance charges it the whole way to the nearest surface. Held-out
+    PickCube demo clips, codec round trip, Chamfer-L1 / AbsRel: 0.0161 / 0.165 -> 0.0089 / 0.159
+    (persistence 0.0118 / 0.191)."""
+    d0 = np.linalg.norm(first - origin, axis=-1)
+    dp = np.linalg.norm(later - origin, axis=-1)
+    gap = background - d0
+    frac = (dp - d0) / np.where(gap > MIN_GAP, gap, np.inf)
+    depth = np.where(frac > threshold, background, np.where(frac > threshold / 3, d0, dp))
+    return (origin + depth[..., None] * rays).astype(np.float32)
+
+
 class PointWorldModel:
     """Generates a 49-frame RGB + world-frame XYZ clip from the first observation and the instruction."""
 
@@ -204,6 +250,10 @@ class PointWorldModel:
         self.lora = False
         self.motion_scale = 0.01  # the largest coded XYZ change (fit_motion_scale): metres, or log depth ratio
         self.origin: np.ndarray | None = None  # ray-depth coding: the fixed camera's centre, world frame
+        # The demos' static background depth (H, W) and the fixed camera centre it was seen from; None
+        # where the demos' camera moved (or fit had no camera poses): then nothing is snapped.
+        self.background: np.ndarray | None = None
+        self.background_origin: np.ndarray | None = None
 
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
@@ -264,13 +314,24 @@ class PointWorldModel:
             later = first + expand(change, self.motion_scale)
             if camera is not None:
                 later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
+        if camera is not None and self._snaps(camera):
+            origin, rays = camera_rays(camera, later.shape[2:4])
+            later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
+
+    def _snaps(self, camera) -> bool:
+        """Snap onto the background only from the camera it was measured from (within 1 cm)."""
+        if self.background is None or self.cfg.background_snap == 0:
+            return False
+        centre = np.asarray(camera.cam2world, np.float64)[:3, 3]
+        return bool(np.abs(centre - self.background_origin).max() < 0.01)
 
     # -- training --------------------------------------------------------------------------
     def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print,
             cam2world: np.ndarray | None = None) -> dict:
         """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip; cam2world (N, 4, 4): each clip's
-        camera pose (ray-depth coding needs it). Returns timings (s) and losses."""
+        camera pose (ray-depth coding needs it; a fixed one gives the static background). Returns timings
+        (s) and losses."""
         cfg, out = self.cfg, {}
         gen = torch.Generator().manual_seed(seed)
         torch.manual_seed(seed)
@@ -284,6 +345,14 @@ class PointWorldModel:
             self.motion_scale = moving_scale(log_depth_ratio(xyz, self.origin))
         else:
             self.motion_scale = fit_motion_scale(xyz)
+        self.background = self.background_origin = None
+        if cam2world is not None:
+            centres = np.asarray(cam2world, np.float64)[:, :3, 3]
+            if np.abs(centres - centres[0]).max() < 1e-4:
+                self.background_origin = centres[0].copy()
+                self.background = static_background(xyz, centres[0])
+            else:
+                log("  the demos' camera moves: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
         both = torch.cat([rgb_u, xyz_u])
         s = cfg.codec().temporal_factor
@@ -351,6 +420,13 @@ class PointWorldModel:
         directory = Path(directory)
         self.codec.save(directory)
         save_checkpoint(self.dit, self.cfg.video(), directory, "video_model")
+        if self.background is not None:
+            from safetensors.numpy import save_file
+
+            # Contiguous copies: safetensors writes an array's buffer as it lies, strides ignored.
+            save_file({"depth": np.ascontiguousarray(self.background, np.float32),
+                       "origin": np.ascontiguousarray(self.background_origin, np.float64)},
+                      str(directory / "background.safetensors"))
         n = self.xyz_norm
         (directory / "world_model.json").write_text(json.dumps({
             "config": asdict(self.cfg), "lora": self.lora, "latent_stats": self.stats,
@@ -375,6 +451,11 @@ class PointWorldModel:
         wm.stats = meta["latent_stats"]
         wm.motion_scale = float(meta["motion_scale"])
         wm.origin = None if meta.get("origin") is None else np.array(meta["origin"], np.float64)
+        if (directory / "background.safetensors").exists():
+            from safetensors.numpy import load_file
+
+            bg = load_file(str(directory / "background.safetensors"))
+            wm.background, wm.background_origin = bg["depth"], bg["origin"]
         return wm
 
 
