@@ -210,9 +210,11 @@ def static_background(xyz: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(N, T, H, W, 3) world points of one fixed camera's clips -> (H, W) the farthest depth each pixel
     shows along its ray in any frame: the static scene (table, floor) behind whatever moves over it.
     0 where a pixel never has a depth return."""
-    d = np.linalg.norm(np.asarray(xyz, np.float64) - np.asarray(origin, np.float64), axis=-1)
-    d = np.where(np.isfinite(d), d, -np.inf).max(axis=(0, 1))
-    return np.where(np.isfinite(d), d, 0.0).astype(np.float32)
+    far = np.full(np.shape(xyz)[2:4], -np.inf)
+    for clip in xyz:  # a clip at a time: the whole set in float64 would be GBs at larger sizes
+        d = np.linalg.norm(np.asarray(clip, np.float64) - np.asarray(origin, np.float64), axis=-1)
+        far = np.maximum(far, np.where(np.isfinite(d), d, -np.inf).max(axis=0))
+    return np.where(np.isfinite(far), far, 0.0).astype(np.float32)
 
 
 def snap_to_background(later: np.ndarray, first: np.ndarray, origin: np.ndarray, rays: np.ndarray,
@@ -314,14 +316,14 @@ class PointWorldModel:
             later = first + expand(change, self.motion_scale)
             if camera is not None:
                 later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
-        if camera is not None and self._snaps(camera):
+        if camera is not None and self._snaps(camera, later.shape[2:4]):
             origin, rays = camera_rays(camera, later.shape[2:4])
             later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
-    def _snaps(self, camera) -> bool:
-        """Snap onto the background only from the camera it was measured from (within 1 cm)."""
-        if self.background is None or self.cfg.background_snap == 0:
+    def _snaps(self, camera, shape: tuple[int, int]) -> bool:
+        """Snap onto the background only from the camera it was measured from (within 1 cm), at its size."""
+        if self.background is None or self.cfg.background_snap == 0 or self.background.shape != tuple(shape):
             return False
         centre = np.asarray(camera.cam2world, np.float64)[:3, 3]
         return bool(np.abs(centre - self.background_origin).max() < 0.01)
