@@ -72,9 +72,9 @@ class WorldModelConfig:
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off.
     background_snap: float = 0.0
-    # The DiT's size preset where it differs from `model`'s ("": the same). PickCube, 5 held-out seeds,
-    # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0185 / 0.376, the tiny one at 1600 + 1600
-    # (about the same CPU time) 0.0192 / 0.371; persistence 0.0159 / 0.374.
+    # The DiT's size preset where it differs from `model`'s ("": the same). PickCube, 20 held-out seeds,
+    # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0147 / 0.233, the tiny one at 1600 + 1600
+    # (about the same CPU time) 0.0149 / 0.231; persistence 0.0121 / 0.231.
     dit: str = ""
     codec_steps: int = 150
     rgb_steps: int = 120
