@@ -175,6 +175,7 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
     with pytest.raises(ValueError, match="xyz_coding"):
         WorldModelConfig(xyz_coding="depth")
 
+
 def test_snap_to_background_puts_in_between_depths_on_a_surface():
     from harness.api import CameraSpec
     from methods.pointaction.world_model import camera_rays, snap_to_background, static_background
