@@ -344,8 +344,6 @@ def _instruction(demos: Path) -> str:
     return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
 
 
-
-
 def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
     """`clips` are `spec["frames"] + spec.get("shifts", 0)` chunk steps long: with shifts, training
     draws windows of each demo that start up to `shifts` chunk steps in."""

@@ -304,20 +304,20 @@ class PointWorldModel:
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
         change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"), ref_xyz)[:, :, 1:]
         change = change.permute(0, 2, 3, 4, 1).numpy()
+        shape = change.shape[2:4]
+        origin, rays = camera_rays(camera, shape) if camera is not None else (None, None)
         if self.cfg.xyz_coding == "ray-depth":
             if camera is None:
                 raise ValueError("world model with xyz_coding 'ray-depth' decodes along the camera's rays: "
                                  "pass camera= (the observation's CameraSpec)")
-            origin, rays = camera_rays(camera, change.shape[2:4])
             depth0 = np.linalg.norm(first - origin, axis=-1, keepdims=True)
             depth = depth0 * np.exp(expand(change.mean(-1, keepdims=True), self.motion_scale))
             later = (origin + depth * rays).astype(np.float32)
         else:
             later = first + expand(change, self.motion_scale)
             if camera is not None:
-                later = onto_rays(later, *camera_rays(camera, later.shape[2:4]))
-        if camera is not None and self._snaps(camera, later.shape[2:4]):
-            origin, rays = camera_rays(camera, later.shape[2:4])
+                later = onto_rays(later, origin, rays)
+        if camera is not None and self._snaps(camera, shape):
             later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
@@ -349,11 +349,10 @@ class PointWorldModel:
             self.motion_scale = fit_motion_scale(xyz)
         self.background = self.background_origin = None
         if cam2world is not None:
-            centres = np.asarray(cam2world, np.float64)[:, :3, 3]
-            if np.abs(centres - centres[0]).max() < 1e-4:
-                self.background_origin = centres[0].copy()
-                self.background = static_background(xyz, centres[0])
-            else:
+            try:
+                self.background_origin = fixed_camera_origin(cam2world).copy()
+                self.background = static_background(xyz, self.background_origin)
+            except ValueError:
                 log("  the demos' camera moves: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
         both = torch.cat([rgb_u, xyz_u])
