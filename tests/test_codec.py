@@ -70,3 +70,15 @@ def test_light_codec_with_a_reference_frame(videos, tmp_path):
     again = LightCodec.load(tmp_path / "codec")
     with torch.no_grad():
         assert torch.equal(again.decode(z, ref), codec.decode(z, ref))
+
+
+def test_light_codec_l1_loss_learns_and_a_bad_loss_is_refused(videos):
+    torch.manual_seed(0)
+    with pytest.raises(ValueError, match="light codec loss 'l2'.*'l1', 'mse'"):
+        LightCodecConfig(loss="l2")
+    codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4, loss="l1"))
+    losses = codec.fit(videos, steps=60)
+    with torch.no_grad():
+        l1 = torch.nn.functional.l1_loss(codec.decode(codec.encode(videos)), videos).item()
+    assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
+    assert abs(l1 - np.mean(losses[-5:])) < 0.5 * l1  # the loss it reports is the L1 reconstruction error

@@ -248,6 +248,9 @@ def test_world_model_dit_size_can_differ_from_the_codecs():
     assert mixed.video().layers == 4 and mixed.codec() == small.codec()
     with pytest.raises(ValueError, match="dit 'tny'"):
         WorldModelConfig.preset("small", dit="tny")
+    assert WorldModelConfig.preset("small", codec_loss="l1").codec().loss == "l1"
+    with pytest.raises(ValueError, match="codec_loss 'l2'"):
+        WorldModelConfig.preset("small", codec_loss="l2")
 
 
 SUITE = """

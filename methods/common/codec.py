@@ -85,6 +85,18 @@ class LightCodecConfig:
     # that frame 0 shows need not pass through the latent (where depth jumps, between the arm and
     # the floor behind it, a blurred edge is a point in mid-air). False: latents alone, as a VAE.
     reference: bool = False
+    # The reconstruction loss: "mse", or "l1", whose per-pixel optimum is the median rather than the
+    # mean. Where the codec is unsure whether the arm left a pixel, the mean of "left" and "stayed" is a
+    # point in mid-air, which Chamfer distance charges the whole way to the nearest surface; the median
+    # of a two-way split is one of the two.
+    loss: str = "mse"
+
+    def __post_init__(self) -> None:
+        if self.loss not in CODEC_LOSSES:
+            raise ValueError(f"light codec loss {self.loss!r}: choose one of {sorted(CODEC_LOSSES)}")
+
+
+CODEC_LOSSES = {"mse": nn.functional.mse_loss, "l1": nn.functional.l1_loss}
 
 
 class LightCodec(nn.Module):
@@ -144,7 +156,7 @@ class LightCodec(nn.Module):
             idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
             x = videos[idx]
             ref = references[idx] if references is not None else None
-            loss = nn.functional.mse_loss(self.decode(self.encode(x), ref), x)
+            loss = CODEC_LOSSES[self.cfg.loss](self.decode(self.encode(x), ref), x)
             opt.zero_grad()
             loss.backward()
             opt.step()

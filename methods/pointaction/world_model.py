@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
-from methods.common.codec import LightCodec, LightCodecConfig
+from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig
 from methods.pointaction.text_encoder import make_text_encoder
 from methods.pointaction.video_model import PRESETS as DIT_PRESETS
 from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
@@ -68,6 +68,7 @@ class WorldModelConfig:
     latent_channels: int = 8
     spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
+    codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off.
@@ -91,6 +92,8 @@ class WorldModelConfig:
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
             raise ValueError(f"world model xyz_coding {self.xyz_coding!r}: choose one of {list(XYZ_CODINGS)}")
+        if self.codec_loss not in CODEC_LOSSES:
+            raise ValueError(f"world model codec_loss {self.codec_loss!r}: choose one of {sorted(CODEC_LOSSES)}")
         if self.dit and self.dit not in DIT_PRESETS:
             raise ValueError(f"world model dit {self.dit!r}: a DiT size preset, one of {sorted(DIT_PRESETS)}, "
                              "or '' for the model's own")
@@ -107,7 +110,8 @@ class WorldModelConfig:
 
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
-                                spatial_factor=self.spatial_factor, reference=self.codec_reference)
+                                spatial_factor=self.spatial_factor, reference=self.codec_reference,
+                                loss=self.codec_loss)
 
 
 def _video(x: np.ndarray) -> torch.Tensor:
@@ -363,7 +367,7 @@ class PointWorldModel:
         refs = both[:, :, 0].repeat_interleave(len(starts), 0) if cfg.codec_reference else None
         losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed, references=refs)
         out["codec_s"], out["codec_loss"] = time.perf_counter() - t0, [losses[0], float(np.mean(losses[-10:]))]
-        log(f"  codec: {cfg.codec_steps} steps, recon mse {losses[0]:.4f} -> {out['codec_loss'][1]:.4f}, "
+        log(f"  codec: {cfg.codec_steps} steps, recon {cfg.codec_loss} {losses[0]:.4f} -> {out['codec_loss'][1]:.4f}, "
             f"{out['codec_s']:.0f} s")
         with torch.no_grad():
             z_rgb, z_xyz = self.codec.encode(rgb_u), self.codec.encode(xyz_u)
