@@ -132,7 +132,6 @@ def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_
     assert np.array_equal(x, again)
 
 
-
 def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_path):
     """xyz_coding 'ray-depth': later frames are log depth ratios along the fixed camera's rays, so a
     generated point is on its pixel's ray by construction; a reload generates the same bits."""
@@ -174,6 +173,61 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
     assert np.array_equal(x, again)
     with pytest.raises(ValueError, match="xyz_coding"):
         WorldModelConfig(xyz_coding="depth")
+
+
+def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_moved(tmp_path):
+    """xyz_reference 'scene': later frames are coded as changes from the demos' median first frame, so
+    a clip whose object leaves for the bare scene codes zero there (first-frame coding codes the move)."""
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(3)
+    c2w = np.eye(4)
+    c2w[:3, 3] = [0.0, 0.1, 1.2]
+    cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), c2w)
+    scene = rng.uniform(2, 3, (32, 32)).astype(np.float32)
+    depth = np.repeat(np.repeat(scene[None, None], 9, 1), 3, 0)
+    for k, (r, c) in enumerate([(2, 2), (12, 20), (22, 8)]):  # an object in frame 0, in a new place per clip
+        depth[k, 0, r:r + 6, c:c + 6] = 1.0
+    xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
+    rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
+    poses = np.stack([c2w] * 3)
+    fit = dict(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", xyz_reference="scene", dit_prediction="sample",
+                                                 latent_stats="position", **fit))
+    with pytest.raises(ValueError, match="cam2world"):
+        wm.fit(rgb, xyz, ["push the cube"] * 3)
+    moved = poses.copy()
+    moved[2, 1, 3] += 0.05
+    with pytest.raises(ValueError, match="fixed camera"):
+        wm.fit(rgb, xyz, ["push the cube"] * 3, cam2world=moved)
+    torch.manual_seed(0)
+    wm.fit(rgb, xyz, ["push the cube"] * 3, cam2world=poses)
+    assert np.allclose(wm.scene, xyz[0, 1], atol=1e-5)  # the median first frame: the bare scene
+    assert wm._coded(rgb, xyz)[1][:, :, 1:].abs().max() < 1e-6
+    z_rgb, z_xyz = wm.encode(rgb, xyz)  # centred at each latent frame and place (latent_stats "position")
+    assert np.shape(wm.stats["xyz_mean"]) == tuple(z_xyz.shape[1:]) and np.shape(wm.stats["xyz_std"]) == (8,)
+    assert z_rgb.mean(0).abs().max() < 1e-4 and z_xyz.mean(0).abs().max() < 1e-4
+    first = PointWorldModel(WorldModelConfig.preset("tiny", **fit))
+    first.fit(rgb, xyz, ["push the cube"] * 3, cam2world=poses)
+    assert first._coded(rgb, xyz)[1][:, :, 1:].abs().max() > 0.5
+    _, x = wm.generate(rgb[0, 0], xyz[0, 0], "push the cube", 9, seed=0, camera=cam)
+    assert np.array_equal(x[0], xyz[0, 0]) and np.isfinite(x).all()
+    wm.save(tmp_path / "wm")
+    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "push the cube", 9, seed=0,
+                                                              camera=cam)
+    assert np.array_equal(x, again) and PointWorldModel.load(tmp_path / "wm").dit.cfg.prediction == "sample"
+    with pytest.raises(ValueError, match="xyz_reference 'scene'"):
+        wm.generate(rgb[0, 0, :16, :16], xyz[0, 0, :16, :16], "push the cube", 9, seed=0)
+    with pytest.raises(ValueError, match="latent_stats 'position'"):  # longer than the demos' clips
+        wm.generate(rgb[0, 0], xyz[0, 0], "push the cube", 17, seed=0, camera=cam)
+    with pytest.raises(ValueError, match="latent_stats"):
+        WorldModelConfig(latent_stats="pixel")
+    with pytest.raises(ValueError, match="xyz_reference"):
+        WorldModelConfig(xyz_reference="median")
+    with pytest.raises(ValueError, match="xyz_coding 'change'"):
+        WorldModelConfig(xyz_reference="scene", xyz_coding="ray-depth")
 
 
 def test_snap_to_background_puts_in_between_depths_on_a_surface():
@@ -251,6 +305,10 @@ def test_world_model_dit_size_can_differ_from_the_codecs():
     assert WorldModelConfig.preset("small", codec_loss="l1").codec().loss == "l1"
     with pytest.raises(ValueError, match="codec_loss 'l2'"):
         WorldModelConfig.preset("small", codec_loss="l2")
+    assert WorldModelConfig.preset("small", dit_prediction="sample").video().prediction == "sample"
+    assert small.video().prediction == "velocity"  # what a real Wan / LVP checkpoint outputs
+    with pytest.raises(ValueError, match="dit_prediction 'x0'"):
+        WorldModelConfig.preset("small", dit_prediction="x0")
 
 
 SUITE = """

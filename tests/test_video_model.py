@@ -106,3 +106,42 @@ def test_guidance_scale_one_is_the_text_branch_alone():
     one, nearly_one, guided = roll(1.0), roll(1.0 + 1e-6), roll(2.5)
     assert torch.allclose(one, nearly_one, atol=1e-4)
     assert not torch.allclose(one, guided, atol=1e-2)
+
+
+def test_a_clean_latent_prediction_is_turned_into_the_flow_velocity_and_learns():
+    """prediction 'sample': the transformer outputs the clean latent; `velocity` maps it to eps - z for
+    the loss and the sampler, and a short run's loss goes down as the velocity model's does."""
+    import pytest
+
+    from methods.pointaction.video_model import MIN_TAU, sample_joint, velocity
+
+    g = torch.Generator().manual_seed(0)
+    z, eps = torch.randn(2, 4, 3, 8, 8, generator=g), torch.randn(2, 4, 3, 8, 8, generator=g)
+    tau = torch.tensor([[0.0, 0.3, 1.0], [0.5, 0.02, 0.9]])
+    tt = tau[:, None, :, None, None]
+    noisy = (1 - tt) * z + tt * eps
+    v = velocity(z, noisy, tau, "sample")
+    ok = (tau >= MIN_TAU)[:, None, :, None, None].expand_as(v)
+    assert torch.allclose(v[ok], (eps - z)[ok], atol=1e-5)  # exact wherever tau is not clamped
+    assert torch.isfinite(v).all() and torch.equal(velocity(z, noisy, tau, "velocity"), z)
+    with pytest.raises(ValueError, match="prediction"):
+        VideoModelConfig(prediction="eps")
+
+    torch.manual_seed(0)
+    cfg = VideoModelConfig.preset("tiny", prediction="sample")
+    model = JointVideoDiT(cfg)
+    rgb, xyz = latents(b=4)
+    text = torch.zeros(4, 3, cfg.text_dim)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(40):
+        loss = flow_matching_loss(model, rgb, xyz, text, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
+    r, x = sample_joint(model.eval(), rgb[:1, :, :1], xyz[:1, :, :1], 3, text[:1], text[:1], steps=4, cfg_scale=1.0,
+                        gen=torch.Generator().manual_seed(7))
+    assert torch.isfinite(r).all() and torch.isfinite(x).all() and torch.equal(r[:, :, :1], rgb[:1, :, :1])

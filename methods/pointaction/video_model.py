@@ -38,10 +38,37 @@ class VideoModelConfig:
     text_dim: int = 64
     freq_dim: int = 64
     p_clean_history: float = 0.5
+    # What the transformer outputs (PREDICTIONS): "velocity" (Wan's, and so any real checkpoint's) or
+    # "sample", the clean latent, turned into a velocity for the loss and the sampler (`velocity`).
+    prediction: str = "velocity"
+
+    def __post_init__(self) -> None:
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"video model prediction {self.prediction!r}: choose one of {list(PREDICTIONS)}")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "VideoModelConfig":
         return preset(cls, PRESETS, model, **overrides)
+
+
+# Why "sample": to output a velocity eps - z a transformer must first copy its noisy input back out,
+# and a small one trained briefly does it badly, so every step adds noise of its own (held-out Lift,
+# the tiny DiT at 1600 + 1600 steps: one velocity step from pure noise, which is the conditional mean
+# if the model were right, decodes to Chamfer-L1 0.0113, worse than the training set's mean latent,
+# 0.0062). A clean-latent output is the conditional mean directly, as in JiT ("Back to Basics: Let
+# Denoising Generative Models Denoise", Li & He 2025). Its loss is on the clean latent (_prediction_loss).
+PREDICTIONS = ("velocity", "sample")
+# Noise level below which a predicted clean latent's velocity is taken at this level instead: the
+# division by tau (`velocity`) would otherwise blow up the error of an almost clean frame.
+MIN_TAU = 0.05
+
+
+def velocity(out: torch.Tensor, noisy: torch.Tensor, tau: torch.Tensor, prediction: str) -> torch.Tensor:
+    """The transformer's output as a flow-matching velocity. tau: noise levels in [0, 1], (B, F) per
+    latent frame; noisy = (1 - tau) z + tau eps, so v = eps - z = (noisy - z) / tau."""
+    if prediction == "velocity":
+        return out
+    return (noisy - out) / tau.clamp_min(MIN_TAU)[:, None, :, None, None]
 
 
 class SameRoPE(nn.Module):
@@ -142,12 +169,22 @@ def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.T
     tt = tau[:, None, :, None, None]
     noisy = (1 - tt) * z + tt * eps
     w = z_rgb.shape[-1]
-    v_rgb, v_xyz = model(noisy[..., :w], noisy[..., w:], tau * 1000, text)
-    return _future_mse(torch.cat([v_rgb, v_xyz], dim=-1), eps - z, is_hist)
+    out = torch.cat(model(noisy[..., :w], noisy[..., w:], tau * 1000, text), dim=-1)
+    return _prediction_loss(out, noisy, tau, z, eps, is_hist, model.cfg.prediction)
+
+
+def _prediction_loss(out, noisy, tau, z, eps, is_hist, prediction: str) -> torch.Tensor:
+    """The future frames' error: of the velocity (eps - z) for a velocity model, of the clean latent for
+    a "sample" one. Why not JiT's velocity loss there: its 1 / tau weights the error of nearly clean
+    frames up to 400-fold, and the tiny DiT's stage 2 did not learn under it (held-out Lift: loss 5.15
+    -> 5.17 in 1600 steps; on the clean latent 0.25 -> 0.15)."""
+    if prediction == "sample":
+        return _future_mse(out, z, is_hist)
+    return _future_mse(velocity(out, noisy, tau, prediction), eps - z, is_hist)
 
 
 def rgb_flow_matching_loss(backbone, z: torch.Tensor, text: torch.Tensor, gen: torch.Generator,
-                           p_clean_history: float = 0.5) -> torch.Tensor:
+                           p_clean_history: float = 0.5, prediction: str = "velocity") -> torch.Tensor:
     """Stage 1 (standing in for LVP's video pretraining): the same objective on RGB latents alone,
     through the plain backbone."""
     b, _, f, h, w = z.shape
@@ -156,8 +193,9 @@ def rgb_flow_matching_loss(backbone, z: torch.Tensor, text: torch.Tensor, gen: t
     tt = tau[:, None, :, None, None]
     p_t, p_h, p_w = backbone.config.patch_size
     timestep = (tau * 1000).repeat_interleave((h // p_h) * (w // p_w), dim=1)
-    v = backbone((1 - tt) * z + tt * eps, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
-    return _future_mse(v, eps - z, is_hist)
+    noisy = (1 - tt) * z + tt * eps
+    out = backbone(noisy, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
+    return _prediction_loss(out, noisy, tau, z, eps, is_hist, prediction)
 
 
 def add_lora(model: JointVideoDiT, rank: int = 128, alpha: int = 64, dropout: float = 0.0) -> list[str]:
@@ -191,17 +229,18 @@ def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch
     x = torch.randn((b, c, frames, h, 2 * w), generator=gen)
     x[:, :, :1] = first
     guided = cfg_scale != 1.0  # at scale 1 the guided velocity is the text branch's: skip the null one
+    pred = model.cfg.prediction
     for t in sched.timesteps:
         levels = torch.full((b, frames), float(t))
         levels[:, 0] = 0.0  # the history frame is clean
         if guided:
             both = model(torch.cat([x[..., :w]] * 2), torch.cat([x[..., w:]] * 2), torch.cat([levels] * 2),
                          torch.cat([text, null_text]))
-            v = torch.cat(both, dim=-1)
+            v = velocity(torch.cat(both, dim=-1), torch.cat([x] * 2), torch.cat([levels] * 2) / 1000, pred)
             v_text, v_null = v[:b], v[b:]
             v = v_null + cfg_scale * (v_text - v_null)
         else:
-            v = torch.cat(model(x[..., :w], x[..., w:], levels, text), dim=-1)
+            v = velocity(torch.cat(model(x[..., :w], x[..., w:], levels, text), dim=-1), x, levels / 1000, pred)
         x = sched.step(v, t, x).prev_sample
         x[:, :, :1] = first
     return x[..., :w], x[..., w:]

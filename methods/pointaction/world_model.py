@@ -37,6 +37,7 @@ import torch
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
 from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig
 from methods.pointaction.text_encoder import make_text_encoder
+from methods.pointaction.video_model import PREDICTIONS
 from methods.pointaction.video_model import PRESETS as DIT_PRESETS
 from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
                                              make_backbone, rgb_flow_matching_loss, sample_joint)
@@ -60,6 +61,34 @@ WM_PRESETS = {
 # predicted in between on a log scale, not 10 cm in front of the floor), which is what AbsRel scores.
 XYZ_CODINGS = ("change", "ray-depth")
 
+# What "change" coding measures later XYZ frames from: "first", the clip's own first frame (what does
+# not move costs nothing); "scene", the demos' per-pixel median first frame from their fixed camera, so
+# a clip's code says where things are, not how far they moved. Why: through first-frame coding even a
+# perfect recall of the training clip nearest in frame 0 is barely better than persistence (held-out
+# PushCube, Chamfer-L1 0.0119 vs 0.0126): another clip's arm motion, added onto this frame 0, moves
+# the wrong pixels. A generator that has learned the demos' futures only coarsely then cannot help.
+XYZ_REFERENCES = ("first", "scene")
+
+# How the DiT's latents are normalised by the training set's statistics: "channel", each channel's
+# mean and spread; "position", the mean of each channel at each latent frame and place (the spread
+# still per channel). Why "position": what a fixed camera shows at a place (the table there, the
+# robot's start pose) is the same in every clip, and the transformer (RoPE only, no absolute
+# positions) learns a per-place constant slowly: held-out Lift, the tiny DiT at 1600 + 1600 steps,
+# its clean-latent guess from pure noise had squared error 0.39 on the XYZ latents, the training
+# set's mean latent 0.15. Centred per position, the mean is zero, where a model starts.
+LATENT_STATS = ("channel", "position")
+
+
+def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> dict:
+    """Training latents (N, C, F, h, w) -> the stats dict stored with the checkpoint (LATENT_STATS)."""
+    dims = (0, 2, 3, 4)
+    out = {}
+    for name, z in (("rgb", z_rgb), ("xyz", z_xyz)):
+        mean = z.mean(0) if kind == "position" else z.mean(dims)[:, None, None, None]
+        out[f"{name}_mean"] = (mean if kind == "position" else mean.flatten()).tolist()
+        out[f"{name}_std"] = (z - mean).std(dims).clamp_min(1e-3).tolist()
+    return out
+
 
 @dataclass(frozen=True)
 class WorldModelConfig:
@@ -70,6 +99,7 @@ class WorldModelConfig:
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
+    xyz_reference: str = "first"  # "change" coding from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off.
     background_snap: float = 0.0
@@ -77,6 +107,8 @@ class WorldModelConfig:
     # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0147 / 0.233, the tiny one at 1600 + 1600
     # (about the same CPU time) 0.0149 / 0.231; persistence 0.0121 / 0.231.
     dit: str = ""
+    dit_prediction: str = "velocity"  # the DiT's output: "velocity" | "sample" (VideoModelConfig.prediction)
+    latent_stats: str = "channel"  # latents centred per "channel" | per "position" (LATENT_STATS)
     codec_steps: int = 150
     rgb_steps: int = 120
     joint_steps: int = 120
@@ -92,6 +124,14 @@ class WorldModelConfig:
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
             raise ValueError(f"world model xyz_coding {self.xyz_coding!r}: choose one of {list(XYZ_CODINGS)}")
+        if self.xyz_reference not in XYZ_REFERENCES:
+            raise ValueError(f"world model xyz_reference {self.xyz_reference!r}: choose one of {list(XYZ_REFERENCES)}")
+        if self.xyz_reference == "scene" and self.xyz_coding != "change":
+            raise ValueError(f"world model xyz_reference 'scene' needs xyz_coding 'change', not {self.xyz_coding!r}")
+        if self.dit_prediction not in PREDICTIONS:
+            raise ValueError(f"world model dit_prediction {self.dit_prediction!r}: choose one of {list(PREDICTIONS)}")
+        if self.latent_stats not in LATENT_STATS:
+            raise ValueError(f"world model latent_stats {self.latent_stats!r}: choose one of {list(LATENT_STATS)}")
         if self.codec_loss not in CODEC_LOSSES:
             raise ValueError(f"world model codec_loss {self.codec_loss!r}: choose one of {sorted(CODEC_LOSSES)}")
         if self.dit and self.dit not in DIT_PRESETS:
@@ -106,7 +146,8 @@ class WorldModelConfig:
         return preset(cls, WM_PRESETS, model, **overrides)
 
     def video(self) -> VideoModelConfig:
-        return VideoModelConfig.preset(self.dit or self.model, latent_channels=self.latent_channels)
+        return VideoModelConfig.preset(self.dit or self.model, latent_channels=self.latent_channels,
+                                       prediction=self.dit_prediction)
 
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
@@ -260,18 +301,38 @@ class PointWorldModel:
         # where the demos' camera moved (or fit had no camera poses): then nothing is snapped.
         self.background: np.ndarray | None = None
         self.background_origin: np.ndarray | None = None
+        self.scene: np.ndarray | None = None  # xyz_reference "scene": the demos' median first frame (H, W, 3)
 
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
         # Pixels without a depth return are NaN in the pointmap; the codec gets the box centre there.
         return np.nan_to_num(self.xyz_norm.apply(xyz), nan=0.0)
 
-    def _stat(self, name: str) -> torch.Tensor:
-        return torch.tensor(self.stats[name], dtype=torch.float32)[None, :, None, None, None]
+    def _stat(self, name: str, z: torch.Tensor) -> torch.Tensor:
+        """A latent statistic broadcastable onto latents z (N, C, F, h, w): per channel, or (latent_stats
+        "position") per channel, latent frame and place for the first F frames."""
+        t = torch.tensor(self.stats[name], dtype=torch.float32)
+        if t.ndim == 1:
+            return t[None, :, None, None, None]
+        if t.shape[1] < z.shape[2] or t.shape[2:] != z.shape[3:]:
+            raise ValueError(f"world model latent_stats 'position': its statistics cover {t.shape[1]} latent frames "
+                             f"of {tuple(t.shape[2:])}, the latents are {z.shape[2]} of {tuple(z.shape[3:])}; "
+                             "generate at most the demos' clip length at their image size")
+        return t[None, :, : z.shape[2]]
 
     def _first_xyz(self, xyz0: np.ndarray) -> np.ndarray:
         """Pixels of the given first frame without a depth return take the 4DNeX box centre."""
         return np.where(np.isfinite(xyz0), xyz0, self.xyz_norm.centre).astype(np.float32)
+
+    def _reference(self, first: np.ndarray) -> np.ndarray:
+        """What later frames' changes are measured from, (N, 1, H, W, 3), given the clips' first frames."""
+        if self.cfg.xyz_reference == "first":
+            return first
+        if self.scene is None or self.scene.shape != first.shape[2:]:
+            have = None if self.scene is None else self.scene.shape
+            raise ValueError(f"world model xyz_reference 'scene': its scene is {have}, the frames are "
+                             f"{first.shape[2:]}; generate at the demos' image size")
+        return np.broadcast_to(self.scene, first.shape)
 
     def _coded(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> (N, 3, T, H, W) each as the codec sees them."""
@@ -282,7 +343,7 @@ class PointWorldModel:
             # absolute first frame and the Wan VAE), and the three decoded copies are averaged.
             change = np.repeat(compand(log_depth_ratio(xyz, self.origin), self.motion_scale)[..., None], 3, -1)
         else:
-            change = compand(np.nan_to_num(xyz[:, 1:] - xyz[:, :1], nan=0.0), self.motion_scale)
+            change = compand(np.nan_to_num(xyz[:, 1:] - self._reference(xyz[:, :1]), nan=0.0), self.motion_scale)
         xyz_c = torch.cat([_video(self._norm_xyz(xyz[:, :1])), _video(change)], dim=2)
         return rgb_c, xyz_c
 
@@ -291,8 +352,8 @@ class PointWorldModel:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> normalised latents (N, C, F, h, w) each."""
         rgb_c, xyz_c = self._coded(rgb, xyz)
         z_rgb, z_xyz = self.codec.encode(rgb_c), self.codec.encode(xyz_c)
-        return ((z_rgb - self._stat("rgb_mean")) / self._stat("rgb_std"),
-                (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std"))
+        return ((z_rgb - self._stat("rgb_mean", z_rgb)) / self._stat("rgb_std", z_rgb),
+                (z_xyz - self._stat("xyz_mean", z_xyz)) / self._stat("xyz_std", z_xyz))
 
     @torch.no_grad()
     def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, rgb0: np.ndarray, xyz0: np.ndarray,
@@ -303,10 +364,11 @@ class PointWorldModel:
         first = self._first_xyz(np.asarray(xyz0, np.float32))[:, None]
         ref_rgb, ref_xyz = ((first_rgb[:, :, 0], _video(self._norm_xyz(first))[:, :, 0]) if self.cfg.codec_reference
                             else (None, None))
-        rgb = self.codec.decode(z_rgb * self._stat("rgb_std") + self._stat("rgb_mean"), ref_rgb)
+        rgb = self.codec.decode(z_rgb * self._stat("rgb_std", z_rgb) + self._stat("rgb_mean", z_rgb), ref_rgb)
         rgb = unreferenced(rgb, first_rgb)
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
-        change = self.codec.decode(z_xyz * self._stat("xyz_std") + self._stat("xyz_mean"), ref_xyz)[:, :, 1:]
+        z_xyz = z_xyz * self._stat("xyz_std", z_xyz) + self._stat("xyz_mean", z_xyz)
+        change = self.codec.decode(z_xyz, ref_xyz)[:, :, 1:]
         change = change.permute(0, 2, 3, 4, 1).numpy()
         shape = change.shape[2:4]
         origin, rays = camera_rays(camera, shape) if camera is not None else (None, None)
@@ -318,7 +380,7 @@ class PointWorldModel:
             depth = depth0 * np.exp(expand(change.mean(-1, keepdims=True), self.motion_scale))
             later = (origin + depth * rays).astype(np.float32)
         else:
-            later = first + expand(change, self.motion_scale)
+            later = self._reference(first) + expand(change, self.motion_scale)
             if camera is not None:
                 later = onto_rays(later, origin, rays)
         if camera is not None and self._snaps(camera, shape):
@@ -331,6 +393,16 @@ class PointWorldModel:
             return False
         centre = np.asarray(camera.cam2world, np.float64)[:3, 3]
         return bool(np.abs(centre - self.background_origin).max() < 0.01)
+
+    def _median_scene(self, xyz: np.ndarray, cam2world: np.ndarray | None) -> np.ndarray:
+        """xyz_reference 'scene': the clips' per-pixel median first frame (H, W, 3), from one fixed camera."""
+        moved = None if cam2world is None else np.abs(cam2world[:, :3, 3] - cam2world[:1, :3, 3]).max()
+        if moved is None or moved > 1e-4:
+            why = "fit got no cam2world=" if moved is None else f"their camera centres differ by {moved:.3g} m"
+            raise ValueError(f"world model xyz_reference 'scene' needs the demo clips from one fixed camera: {why}; "
+                             "use xyz_reference 'first'")
+        with np.errstate(all="ignore"):  # a pixel without a depth return in every demo: the box centre
+            return self._first_xyz(np.nanmedian(np.asarray(xyz[:, 0], np.float32), axis=0))
 
     # -- training --------------------------------------------------------------------------
     def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print,
@@ -350,7 +422,12 @@ class PointWorldModel:
             self.origin = fixed_camera_origin(cam2world)
             self.motion_scale = moving_scale(log_depth_ratio(xyz, self.origin))
         else:
-            self.motion_scale = fit_motion_scale(xyz)
+            self.scene = None
+            if cfg.xyz_reference == "scene":
+                self.scene = self._median_scene(xyz, cam2world)
+                self.motion_scale = moving_scale(np.asarray(xyz[:, 1:], np.float32) - self.scene)
+            else:
+                self.motion_scale = fit_motion_scale(xyz)
         self.background = self.background_origin = None
         if cam2world is not None:
             try:
@@ -371,11 +448,9 @@ class PointWorldModel:
             f"{out['codec_s']:.0f} s")
         with torch.no_grad():
             z_rgb, z_xyz = self.codec.encode(rgb_u), self.codec.encode(xyz_u)
-        dims = (0, 2, 3, 4)
-        self.stats = {"rgb_mean": z_rgb.mean(dims).tolist(), "rgb_std": z_rgb.std(dims).clamp_min(1e-3).tolist(),
-                      "xyz_mean": z_xyz.mean(dims).tolist(), "xyz_std": z_xyz.std(dims).clamp_min(1e-3).tolist()}
-        z_rgb = (z_rgb - self._stat("rgb_mean")) / self._stat("rgb_std")
-        z_xyz = (z_xyz - self._stat("xyz_mean")) / self._stat("xyz_std")
+        self.stats = latent_statistics(z_rgb, z_xyz, cfg.latent_stats)
+        z_rgb = (z_rgb - self._stat("rgb_mean", z_rgb)) / self._stat("rgb_std", z_rgb)
+        z_xyz = (z_xyz - self._stat("xyz_mean", z_xyz)) / self._stat("xyz_std", z_xyz)
         text = self.text.encode(list(instructions))
         null = self.text.null(len(instructions))
 
@@ -389,7 +464,8 @@ class PointWorldModel:
         backbone = self.dit.transformer
         t1 = time.perf_counter()
         losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(),
-                        lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen))
+                        lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen,
+                                                                prediction=cfg.dit_prediction))
         out["rgb_s"], out["rgb_loss"] = time.perf_counter() - t1, _ends(losses)
         log(f"  stage 1 (RGB pretrain): {cfg.rgb_steps} steps, loss {_fmt(losses)}, {out['rgb_s']:.0f} s")
         # Stage 2: joint RGB | XYZ with LoRA adapters; the backbone stays frozen.
@@ -425,9 +501,11 @@ class PointWorldModel:
         directory = Path(directory)
         self.codec.save(directory)
         save_checkpoint(self.dit, self.cfg.video(), directory, "video_model")
-        if self.background is not None:
-            from safetensors.numpy import save_file
+        from safetensors.numpy import save_file
 
+        if self.scene is not None:
+            save_file({"xyz": np.ascontiguousarray(self.scene, np.float32)}, str(directory / "scene.safetensors"))
+        if self.background is not None:
             # Contiguous copies: safetensors writes an array's buffer as it lies, strides ignored.
             save_file({"depth": np.ascontiguousarray(self.background, np.float32),
                        "origin": np.ascontiguousarray(self.background_origin, np.float64)},
@@ -461,6 +539,10 @@ class PointWorldModel:
 
             bg = load_file(str(directory / "background.safetensors"))
             wm.background, wm.background_origin = bg["depth"], bg["origin"]
+        if wm.cfg.xyz_reference == "scene":
+            from safetensors.numpy import load_file
+
+            wm.scene = load_file(str(directory / "scene.safetensors"))["xyz"]
         return wm
 
 
