@@ -2,6 +2,7 @@
 embedding, shared RoPE, Diffusion-Forcing flow matching."""
 
 import numpy as np
+import pytest
 import torch
 
 from methods.pointaction.video_model import JointVideoDiT, VideoModelConfig, flow_matching_loss
@@ -109,10 +110,8 @@ def test_guidance_scale_one_is_the_text_branch_alone():
 
 
 def test_a_clean_latent_prediction_is_turned_into_the_flow_velocity_and_learns():
-    """prediction 'sample': the transformer outputs the clean latent; `velocity` maps it to eps - z for
-    the loss and the sampler, and a short run's loss goes down as the velocity model's does."""
-    import pytest
-
+    """prediction 'sample': the transformer outputs the clean latent, trained on its error; `velocity`
+    maps it to eps - z for the sampler; a short run's loss goes down as the velocity model's does."""
     from methods.pointaction.video_model import MIN_TAU, sample_joint, velocity
 
     g = torch.Generator().manual_seed(0)
