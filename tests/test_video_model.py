@@ -16,6 +16,20 @@ def latents(b=2, c=4, f=3, h=8, w=8, seed=0):
     return rgb, 0.5 * rgb.flip(-1)  # an XYZ stream that is a function of the RGB one
 
 
+def train_briefly(model, rgb, xyz, text, steps=40):
+    """A short flow-matching run on fixed latents; the per-step losses."""
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(steps):
+        loss = flow_matching_loss(model, rgb, xyz, text, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return losses
+
+
 def test_shapes_and_shared_rope():
     cfg = VideoModelConfig.preset("tiny")
     model = JointVideoDiT(cfg)
@@ -38,15 +52,7 @@ def test_flow_matching_with_diffusion_forcing_learns():
     model = JointVideoDiT(cfg)
     rgb, xyz = latents(b=4)
     text = torch.zeros(4, 3, cfg.text_dim)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    gen = torch.Generator().manual_seed(0)
-    losses = []
-    for _ in range(40):
-        loss = flow_matching_loss(model, rgb, xyz, text, gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(loss.item())
+    losses = train_briefly(model, rgb, xyz, text)
     assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
     assert model.transformer.patch_embedding.modality.abs().sum() > 0  # the modality embedding trains
 
@@ -131,15 +137,7 @@ def test_a_clean_latent_prediction_is_turned_into_the_flow_velocity_and_learns()
     model = JointVideoDiT(cfg)
     rgb, xyz = latents(b=4)
     text = torch.zeros(4, 3, cfg.text_dim)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    gen = torch.Generator().manual_seed(0)
-    losses = []
-    for _ in range(40):
-        loss = flow_matching_loss(model, rgb, xyz, text, gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(loss.item())
+    losses = train_briefly(model, rgb, xyz, text)
     assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
     r, x = sample_joint(model.eval(), rgb[:1, :, :1], xyz[:1, :, :1], 3, text[:1], text[:1], steps=4, cfg_scale=1.0,
                         gen=torch.Generator().manual_seed(7))

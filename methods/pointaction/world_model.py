@@ -219,13 +219,14 @@ def log_depth_ratio(xyz: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(ratio), ratio, 0.0).astype(np.float32)
 
 
-def fixed_camera_origin(cam2worlds: np.ndarray) -> np.ndarray:
-    """The one camera centre of clips from a fixed camera, (N, 4, 4) -> (3,); ray-depth coding needs it."""
+def fixed_camera_origin(cam2worlds: np.ndarray, need: str = "xyz_coding 'ray-depth'",
+                        instead: str = "xyz_coding 'change'") -> np.ndarray:
+    """The one camera centre of clips from a fixed camera, (N, 4, 4) -> (3,); what `need`s it (ray-depth
+    coding, the scene reference) is named in the error, with the option to use `instead`."""
     origins = np.asarray(cam2worlds, np.float64)[:, :3, 3]
     if np.abs(origins - origins[0]).max() > 1e-4:
-        raise ValueError("world model xyz_coding 'ray-depth' needs one fixed camera, but the demo clips' "
-                         f"camera centres differ by up to {np.abs(origins - origins[0]).max():.3g} m; "
-                         "use xyz_coding 'change'")
+        raise ValueError(f"world model {need} needs one fixed camera, but the demo clips' camera centres differ "
+                         f"by up to {np.abs(origins - origins[0]).max():.3g} m; use {instead}")
     return origins[0]
 
 
@@ -396,11 +397,9 @@ class PointWorldModel:
 
     def _median_scene(self, xyz: np.ndarray, cam2world: np.ndarray | None) -> np.ndarray:
         """xyz_reference 'scene': the clips' per-pixel median first frame (H, W, 3), from one fixed camera."""
-        moved = None if cam2world is None else np.abs(cam2world[:, :3, 3] - cam2world[:1, :3, 3]).max()
-        if moved is None or moved > 1e-4:
-            why = "fit got no cam2world=" if moved is None else f"their camera centres differ by {moved:.3g} m"
-            raise ValueError(f"world model xyz_reference 'scene' needs the demo clips from one fixed camera: {why}; "
-                             "use xyz_reference 'first'")
+        if cam2world is None:
+            raise ValueError("world model xyz_reference 'scene' needs the clips' camera poses: fit(..., cam2world=)")
+        fixed_camera_origin(cam2world, "xyz_reference 'scene'", "xyz_reference 'first'")
         with np.errstate(all="ignore"):  # a pixel without a depth return in every demo: the box centre
             return self._first_xyz(np.nanmedian(np.asarray(xyz[:, 0], np.float32), axis=0))
 
