@@ -74,10 +74,16 @@ BUDGETS = {
     # per encoded example: 2 (1 draw: 21/30 at 2400 steps, 23/30 at 3600; at 1200 steps 4 draws 21/30).
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
+    # Its recipe (README, "The world model"): an L1 light codec of 32 channels, 600 steps, background
+    # snap 0.3; XYZ coded from the demos' median scene; latents centred per position; the tiny DiT
+    # predicting the clean latent, 1600 + 1600 steps at lr 1e-3. 20 held-out runs, Chamfer-L1 / AbsRel:
+    # Lift 0.0067 / 0.039 and PushCube 0.0110 / 0.137, persistence 0.0079 / 0.082 and 0.0126 / 0.148.
     "small": dict(decoder=dict(preset="small", steps=2400, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16),
-                  world=dict(preset="small", codec_channels=16, codec_steps=150, rgb_steps=200, joint_steps=200,
-                             spatial_factor=8, latent_channels=16, cfg_scale=1.0),
+                  world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
+                             codec_channels=32, codec_steps=600, codec_loss="l1", background_snap=0.3,
+                             xyz_reference="scene", latent_stats="position", dit_prediction="sample",
+                             dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
     "paper": dict(decoder=dict(preset="paper", steps=100_000, batch=128),
                   world=dict(preset="paper", spatial_factor=8, latent_channels=16),
@@ -121,8 +127,9 @@ class PointActionMethod(Method):
     # 2: decoder actions scaled to [-1, 1] by their range (DDIM clips there); 3: decoder jitter 0.01,
     # world model codes XYZ as mu-law companded changes from the first frame; 4: decoder EMA weights and
     # noise draws, demos settle past success (harness.training.CACHE_VERSION 2); 5: small budget 2 noise
-    # draws and no text guidance; 6: small decoders 2400 steps, 32 points, half-width RGB CNN.
-    version = 6
+    # draws and no text guidance; 6: small decoders 2400 steps, 32 points, half-width RGB CNN; 7: small
+    # world model on the L1 codec, scene-referenced XYZ, per-position latent stats, clean-latent tiny DiT.
+    version = 7
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
