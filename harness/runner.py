@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -209,6 +210,28 @@ def _training_groups(p: Plan, todo: list[EvalUnit]) -> list[list[TrainUnit]]:
     return list(by_task.values())
 
 
+class TrainingQueue:
+    """Training jobs handed to workers in turn. A job whose part another worker is building goes to the
+    back once, so its worker takes the next job rather than idle on the lock (a task's world model
+    trains for 20 min while its other variants queue behind it); the second time round it waits."""
+
+    def __init__(self, jobs: list[list[TrainUnit]]) -> None:
+        self.jobs = deque(jobs)
+        self.deferred: set[str] = set()
+
+    def __bool__(self) -> bool:
+        return bool(self.jobs)
+
+    def pop(self) -> tuple[list[TrainUnit], bool]:
+        """The next job and whether its worker should wait for a busy part (it was put back before)."""
+        job = self.jobs.popleft()
+        return job, any(t.train_id in self.deferred for t in job)
+
+    def put_back(self, job: list[TrainUnit]) -> None:
+        self.deferred.update(t.train_id for t in job)
+        self.jobs.append(job)
+
+
 def round_robin(groups: list[list[TrainUnit]]) -> list[list[TrainUnit]]:
     """One-unit jobs, taking each group's next unit in turn: [[a1], [b1], [c1], [a2], [b2], ...]."""
     out, depth = [], max((len(g) for g in groups), default=0)
@@ -245,20 +268,22 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     """Training units in one pool of spawned workers, evaluation units in another; a unit's episodes go
     to the evaluation pool as soon as it has trained. Training units are handed out one at a time,
     round robin over tasks: a task's units share parts (demos, one world model), so neighbours in
-    the queue are of different tasks and rarely wait on each other's part (`atomic_dir` locks it);
-    one group per task would leave the last task's units training in turn on one core."""
+    the queue are of different tasks and rarely wait on each other's part (`atomic_dir` locks it;
+    a job that meets one busy goes to the back of the queue once, TrainingQueue); one group per task
+    would leave the last task's units training in turn on one core."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     from harness.executors import Outcome, init_worker, run_in_worker
-    from harness.training import train_group_in_worker
+    from harness.training import PartBusy, train_group_in_worker
 
     training = {(t.config_hash, t.task) for g in groups for t in g}
-    jobs = round_robin(groups)
-    log(f"training {len(training)} units of {len(groups)} tasks on {min(opts.workers, len(jobs))} worker "
+    queue = TrainingQueue(round_robin(groups))
+    n_train = min(opts.workers, len(queue.jobs))
+    log(f"training {len(training)} units of {len(groups)} tasks on {n_train} worker "
         f"processes; each unit's episodes are evaluated as soon as it has trained")
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(min(opts.workers, len(jobs)), mp_context=ctx) as tpool, \
+    with ProcessPoolExecutor(n_train, mp_context=ctx) as tpool, \
             ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=init_worker) as epool:
         futures: dict = {}
 
@@ -266,8 +291,14 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
             for u in units:
                 futures[epool.submit(run_in_worker, u)] = ("eval", u)
 
-        for job in jobs:
-            futures[tpool.submit(train_group_in_worker, job, p.run_dir, opts.cache_dir)] = ("train", job)
+        def train_next() -> None:
+            # One job per training worker at a time, so a job put back goes behind the ones not yet run.
+            if queue:
+                job, wait = queue.pop()
+                futures[tpool.submit(train_group_in_worker, job, p.run_dir, opts.cache_dir, wait)] = ("train", job)
+
+        for _ in range(n_train):
+            train_next()
         evaluate([u for u in todo if (u.config_hash, u.task) not in training])
         try:
             while futures:
@@ -279,9 +310,17 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
                             results = fut.result()
                         except Exception as e:  # the worker died (killed, out of memory)
                             results = [(t, 0.0, f"training worker failed: {e!r}") for t in item]
-                        ok = {(t.config_hash, t.task) for t, s, err in results
-                              if _report_training(p, t, s, err, store, summary, log)}
+                        busy = [t for t, _, err in results if isinstance(err, PartBusy)]
+                        for t, _, err in results:
+                            if isinstance(err, PartBusy):
+                                log(f"{t.label} on {t.task} needs a part in the making ({err}); it goes to the "
+                                    "back of the training queue")
+                        if busy:
+                            queue.put_back(busy)
+                        ok = {(t.config_hash, t.task) for t, s, err in results if not isinstance(err, PartBusy)
+                              and _report_training(p, t, s, err, store, summary, log)}
                         evaluate([u for u in todo if (u.config_hash, u.task) in ok])
+                        train_next()
                         continue
                     try:
                         outcome = fut.result()

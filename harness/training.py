@@ -19,6 +19,7 @@ import shutil
 import time
 import traceback
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -71,17 +72,36 @@ def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
     return list(out.values())
 
 
+class PartBusy(RuntimeError):
+    """A part another process is building, met where waiting for it was switched off (`parts_busy_raise`)."""
+
+
+# Whether atomic_dir waits for a part another process holds. A training worker with other jobs queued
+# is better off putting the unit back and taking the next one: a task's world model trains for 20 min.
+_WAIT_FOR_PARTS: ContextVar[bool] = ContextVar("wait_for_parts", default=True)
+
+
+@contextmanager
+def parts_busy_raise():
+    """Within the block, atomic_dir raises PartBusy rather than wait for a part being built elsewhere."""
+    token = _WAIT_FOR_PARTS.set(False)
+    try:
+        yield
+    finally:
+        _WAIT_FOR_PARTS.reset(token)
+
+
 def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
     """Build a folder under a temporary name and rename it into place (a crash leaves no half).
     Parallel training workers may need the same part at once: an exclusive lock beside the folder
     makes the second wait for the first and reuse its folder, rather than build it again (or delete
-    the first one's half-built copy)."""
+    the first one's half-built copy); under `parts_busy_raise` the second raises PartBusy instead."""
     final = Path(final)
     if final.exists():
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
-    lock = final.with_name(f".{final.name}.lock")
-    with _exclusive(lock):
+    lock = lock_file(final)
+    with _exclusive(lock, busy=None if _WAIT_FOR_PARTS.get() else final):
         if final.exists():  # built by another process while this one waited
             return final
         tmp = final.with_name(final.name + ".partial")
@@ -95,13 +115,22 @@ def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
     return final
 
 
+def lock_file(final: Path) -> Path:
+    """The lock beside a part's folder that whoever builds it holds."""
+    return final.with_name(f".{final.name}.lock")
+
+
 @contextmanager
-def _exclusive(lock_file: Path):
-    """An advisory lock (flock) held while the block runs; released when the process dies, too."""
+def _exclusive(lock_file: Path, busy: Path | None = None):
+    """An advisory lock (flock) held while the block runs; released when the process dies, too.
+    With `busy` (the part it guards), a lock held elsewhere raises PartBusy rather than waits."""
     import fcntl
 
     with open(lock_file, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (fcntl.LOCK_NB if busy else 0))
+        except BlockingIOError:
+            raise PartBusy(f"{busy} is being built by another process") from None
         try:
             yield
         finally:
@@ -112,13 +141,18 @@ def _exclusive(lock_file: Path):
 CACHE_VERSION = 2  # 2: expert runs settle SETTLE_STEPS past their first success
 
 
+def demos_folder(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int],
+                 image_size: tuple[int, int]) -> Path:
+    key = short_hash({"task": task, "version": task_version, "seeds": list(seeds), "image_size": list(image_size),
+                      "cache": CACHE_VERSION}, 12)
+    return Path(cache_dir) / "demos" / f"{task.replace('/', '-')}-{key}"
+
+
 def ensure_demos(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int], image_size: tuple[int, int],
                  log: Callable[[str], None]) -> Path:
     from tasks.demos import DemoConfig, record_demos
 
-    key = short_hash({"task": task, "version": task_version, "seeds": list(seeds), "image_size": list(image_size),
-                      "cache": CACHE_VERSION}, 12)
-    final = Path(cache_dir) / "demos" / f"{task.replace('/', '-')}-{key}"
+    final = demos_folder(cache_dir, task, task_version, seeds, image_size)
 
     def build(tmp: Path) -> None:
         shutil.rmtree(tmp)  # record_demos creates its own folder
@@ -164,22 +198,33 @@ def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], 
 
 
 def train_group(units: list[TrainUnit], run_dir: Path, cache_dir: Path,
-                log: Callable[[str], None] = print) -> Iterator[tuple[TrainUnit, float, str | None]]:
-    """Train units in turn; yields (unit, seconds, traceback or None) as each ends, never raises."""
+                log: Callable[[str], None] = print) -> Iterator[tuple[TrainUnit, float, str | PartBusy | None]]:
+    """Train units in turn; yields (unit, seconds, traceback or None) as each ends, never raises.
+    Under `parts_busy_raise`, a unit that needs a part being built elsewhere yields its PartBusy: the
+    parts it had finished stay cached, so trying it again later loses nothing."""
     for unit in units:
         t0 = time.monotonic()
         try:
             train(unit, run_dir, cache_dir, log)
             yield unit, time.monotonic() - t0, None
+        except PartBusy as busy:
+            yield unit, time.monotonic() - t0, busy
         except Exception:
             yield unit, time.monotonic() - t0, traceback.format_exc()
 
 
-def train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path) -> list:
+def train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path, wait_for_parts: bool = True) -> list:
     """`train_group` in a spawned worker process, whose log goes to its stderr."""
     import sys
 
     from harness.executors import one_thread
 
     one_thread()
-    return list(train_group(units, run_dir, cache_dir, lambda *a: print(*a, file=sys.stderr, flush=True)))
+
+    def log(*a) -> None:
+        print(*a, file=sys.stderr, flush=True)
+
+    if wait_for_parts:
+        return list(train_group(units, run_dir, cache_dir, log))
+    with parts_busy_raise():
+        return list(train_group(units, run_dir, cache_dir, log))

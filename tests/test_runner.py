@@ -92,6 +92,67 @@ def test_workers_building_one_part_at_once_build_it_once(tmp_path):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["part-abc"]  # no half, no lock file left
 
 
+def test_a_worker_told_not_to_wait_is_refused_a_part_being_built_and_reuses_it_once_built(tmp_path):
+    """Under parts_busy_raise, a part whose lock another worker holds raises PartBusy at once (that
+    worker takes other work); once the part is built, the same call reuses it without building."""
+    import threading
+    import time
+
+    from harness.training import PartBusy, atomic_dir, parts_busy_raise
+
+    started, builds = threading.Event(), []
+
+    def build(d):
+        builds.append(1)
+        started.set()
+        time.sleep(0.5)
+        (d / "weights").write_text("one")
+
+    first = threading.Thread(target=atomic_dir, args=(tmp_path / "part-abc", build))
+    first.start()
+    started.wait(5)
+    t0 = time.monotonic()
+    with parts_busy_raise(), pytest.raises(PartBusy, match="part-abc"):
+        atomic_dir(tmp_path / "part-abc", build)
+    assert time.monotonic() - t0 < 0.4  # refused, not waited for
+    first.join()
+    with parts_busy_raise():
+        assert atomic_dir(tmp_path / "part-abc", build) == tmp_path / "part-abc"
+    assert len(builds) == 1 and sorted(x.name for x in tmp_path.iterdir()) == ["part-abc"]
+
+
+def test_a_unit_whose_demos_another_worker_is_recording_comes_back_busy_and_untrained(tmp_path):
+    import fcntl
+
+    from harness.training import PartBusy, TrainUnit, demos_folder, lock_file, parts_busy_raise, train_group
+
+    u = TrainUnit("id-x", "pointaction", "Ours", {"variant": "xyz-robot"}, "h", "maniskill/PickCube", 1, (64, 64),
+                  (0, 1))
+    demos = demos_folder(tmp_path / "cache", u.task, u.task_version, u.train_seeds, u.image_size)
+    demos.parent.mkdir(parents=True)
+    with open(lock_file(demos), "a") as held:  # as the recording worker holds it
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with parts_busy_raise():
+            (out,) = list(train_group([u], tmp_path / "run", tmp_path / "cache"))
+    assert out[0] == u and isinstance(out[2], PartBusy) and demos.name in str(out[2])
+    assert not demos.exists() and not list((tmp_path / "run").glob("artifacts/train-*/trained.json"))
+
+
+def test_a_training_job_put_back_goes_behind_the_others_once_then_waits():
+    from harness.runner import TrainingQueue
+    from harness.training import TrainUnit
+
+    def unit(name: str) -> TrainUnit:
+        return TrainUnit(name, "m", name, {}, "h", f"t/{name}", 1, (64, 64), (0, 1))
+
+    a, b, c = unit("a"), unit("b"), unit("c")
+    q = TrainingQueue([[a], [b], [c]])
+    assert q.pop() == ([a], False) and q.pop() == ([b], False)
+    q.put_back([a])  # a met a part another worker is building: c runs first
+    assert q.pop() == ([c], False)
+    assert q.pop() == ([a], True) and not q  # the second time round it waits for the part
+
+
 def test_training_jobs_take_tasks_in_turn():
     from harness.runner import round_robin
 
