@@ -310,15 +310,16 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
                             results = fut.result()
                         except Exception as e:  # the worker died (killed, out of memory)
                             results = [(t, 0.0, f"training worker failed: {e!r}") for t in item]
-                        busy = [t for t, _, err in results if isinstance(err, PartBusy)]
-                        for t, _, err in results:
+                        busy, ok = [], set()
+                        for t, s, err in results:
                             if isinstance(err, PartBusy):
+                                busy.append(t)
                                 log(f"{t.label} on {t.task} needs a part in the making ({err}); it goes to the "
                                     "back of the training queue")
+                            elif _report_training(p, t, s, err, store, summary, log):
+                                ok.add((t.config_hash, t.task))
                         if busy:
                             queue.put_back(busy)
-                        ok = {(t.config_hash, t.task) for t, s, err in results if not isinstance(err, PartBusy)
-                              and _report_training(p, t, s, err, store, summary, log)}
                         evaluate([u for u in todo if (u.config_hash, u.task) in ok])
                         train_next()
                         continue

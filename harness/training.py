@@ -18,7 +18,7 @@ import json
 import shutil
 import time
 import traceback
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
@@ -224,7 +224,5 @@ def train_group_in_worker(units: list[TrainUnit], run_dir: Path, cache_dir: Path
     def log(*a) -> None:
         print(*a, file=sys.stderr, flush=True)
 
-    if wait_for_parts:
-        return list(train_group(units, run_dir, cache_dir, log))
-    with parts_busy_raise():
+    with nullcontext() if wait_for_parts else parts_busy_raise():
         return list(train_group(units, run_dir, cache_dir, log))

@@ -37,10 +37,10 @@ import torch
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
 from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig
 from methods.pointaction.text_encoder import make_text_encoder
-from methods.pointaction.video_model import PREDICTIONS
+from methods.pointaction.video_model import (PREDICTIONS, JointVideoDiT, VideoModelConfig, add_lora,
+                                             flow_matching_loss, make_backbone, rgb_flow_matching_loss,
+                                             sample_joint)
 from methods.pointaction.video_model import PRESETS as DIT_PRESETS
-from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
-                                             make_backbone, rgb_flow_matching_loss, sample_joint)
 from tasks.pointmap_pipeline import XYZNorm, fit_4dnex
 
 WM_PRESETS = {
@@ -533,14 +533,12 @@ class PointWorldModel:
         wm.stats = meta["latent_stats"]
         wm.motion_scale = float(meta["motion_scale"])
         wm.origin = None if meta.get("origin") is None else np.array(meta["origin"], np.float64)
-        if (directory / "background.safetensors").exists():
-            from safetensors.numpy import load_file
+        from safetensors.numpy import load_file
 
+        if (directory / "background.safetensors").exists():
             bg = load_file(str(directory / "background.safetensors"))
             wm.background, wm.background_origin = bg["depth"], bg["origin"]
         if wm.cfg.xyz_reference == "scene":
-            from safetensors.numpy import load_file
-
             wm.scene = load_file(str(directory / "scene.safetensors"))["xyz"]
         return wm
 
