@@ -82,3 +82,34 @@ def test_light_codec_l1_loss_learns_and_a_bad_loss_is_refused(videos):
         l1 = torch.nn.functional.l1_loss(codec.decode(codec.encode(videos)), videos).item()
     assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
     assert abs(l1 - np.mean(losses[-5:])) < 0.5 * l1  # the loss it reports is the L1 reconstruction error
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_light_codec_skips_padding_without_changing_the_result(videos, reference):
+    """encode/decode drop frame 0's padding copies inside the network (every layer but the temporal
+    one works per frame): the same numbers as padding the input and cutting the output."""
+    torch.manual_seed(0)
+    codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4, reference=reference))
+    s = codec.temporal_factor
+    padded = torch.cat([videos[:, :, :1].expand(-1, -1, s - 1, -1, -1), videos], dim=2)
+    ref = videos[:, :, 0] if reference else None
+    with torch.no_grad():
+        z = codec.encode(videos)
+        assert torch.allclose(z, codec.enc(padded), atol=1e-5)
+        full = codec.dec(z)
+        if reference:
+            full = codec.head(torch.cat([full, codec.ref(ref)[:, :, None].expand(-1, -1, full.shape[2], -1, -1)], 1))
+        assert torch.allclose(codec.decode(z, ref), torch.tanh(full[:, :, s - 1:]), atol=1e-5)
+
+
+def test_light_codec_trains_in_bfloat16_and_refuses_other_dtypes(videos, tmp_path):
+    with pytest.raises(ValueError, match="train_dtype 'float16'"):
+        LightCodecConfig(train_dtype="float16")
+    torch.manual_seed(0)
+    codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4, loss="l1",
+                                        train_dtype="bfloat16"))
+    losses = codec.fit(videos, steps=60)
+    assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
+    assert all(p.dtype == torch.float32 for p in codec.parameters())  # autocast: the weights stay float32
+    codec.save(tmp_path / "codec")
+    assert LightCodec.load(tmp_path / "codec").cfg.train_dtype == "bfloat16"

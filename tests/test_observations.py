@@ -61,6 +61,29 @@ def test_xyz_of_cube_top_matches_world_position(request, fixture, truth):
     assert checked >= 3
 
 
+def test_pickcube_goal_is_in_the_image(pickcube_render):
+    """The instruction names the green goal and no observation carries its position, so the camera
+    must show it (ManiSkill hides it from sensors; the adapter shows it): where the arm does not
+    cover it, the pixel at the goal's centre sees the goal sphere, not the table behind it."""
+    task = pickcube_render
+    radius = float(task.env.unwrapped.goal_thresh)
+    seen = 0
+    for seed in SEEDS:
+        obs = task.reset(seed)
+        goal = task.privileged()["goal_site_pose"][:3]
+        r, c, z = pixel_of(goal, obs.camera)
+        h, w = obs.depth.shape
+        assert 0 <= r < h and 0 <= c < w and z > 0, f"seed {seed}: the goal should be in view"
+        if obs.robot_mask[r, c]:
+            continue  # the arm is in front of it
+        err = np.linalg.norm(obs.xyz[r, c] - goal)
+        assert err < radius + 0.01, f"seed {seed}: the goal's pixel sees a point {err:.3f} m from its centre"
+        g = obs.rgb[r, c].astype(int)
+        assert g[1] > g[0] + 40 and g[1] > g[2] + 40, f"seed {seed}: the goal's pixel is {g.tolist()}, not green"
+        seen += 1
+    assert seen >= 3
+
+
 @pytest.mark.parametrize("fixture,truth", CASES)
 def test_table_pixels_lie_on_table_plane(request, fixture, truth):
     task = request.getfixturevalue(fixture)

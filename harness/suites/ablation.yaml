@@ -24,7 +24,7 @@ default_profile: small
 profiles:
   # minutes on a 2-core CPU: one task, tiny models trained on 6 demos, 2 episodes per variant
   ci: {tasks: [robosuite/Lift], regimes: [id], episodes: 2, demos: 6, model: tiny}
-  # three short seen tasks, both regimes: about an hour on 2 cores from an empty cache (README: PointAction)
+  # three short seen tasks, both regimes; its wall time on 2 cores from an empty cache: README, PointAction
   small: {tasks: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift], episodes: 10, demos: 80, model: small}
   # the paper's protocol: every seen task, 100 episodes per regime, paper-size models (a GPU cluster)
   paper: {episodes: 100, demos: 100, model: paper, image_size: [128, 128]}

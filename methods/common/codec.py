@@ -90,10 +90,17 @@ class LightCodecConfig:
     # point in mid-air, which Chamfer distance charges the whole way to the nearest surface; the median
     # of a two-way split is one of the two.
     loss: str = "mse"
+    # The convolutions' precision while training ("float32" | "bfloat16", autocast; the weights and
+    # the optimiser stay float32, and encode/decode run in float32 after). On a CPU with AVX-512 BF16
+    # a small codec's training step takes about half the time; its convolutions are most of a small
+    # world model's training.
+    train_dtype: str = "float32"
 
     def __post_init__(self) -> None:
         if self.loss not in CODEC_LOSSES:
             raise ValueError(f"light codec loss {self.loss!r}: choose one of {sorted(CODEC_LOSSES)}")
+        if self.train_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"light codec train_dtype {self.train_dtype!r}: 'float32' or 'bfloat16'")
 
 
 CODEC_LOSSES = {"mse": nn.functional.mse_loss, "l1": nn.functional.l1_loss}
@@ -130,21 +137,25 @@ class LightCodec(nn.Module):
     def encode(self, video: torch.Tensor) -> torch.Tensor:
         s = self.cfg.temporal_factor
         check_frames(video.shape[2], s)
-        pad = video[:, :, :1].expand(-1, -1, s - 1, -1, -1)
-        return self.enc(torch.cat([pad, video], dim=2))
+        # The layers before the temporal stride work per frame, so frame 0's padding copies are made
+        # after them: the same result as padding the input, without convolving frame 0 s times.
+        h = self.enc[:-1](video)
+        return self.enc[-1](torch.cat([h[:, :, :1].expand(-1, -1, s - 1, -1, -1), h], dim=2))
 
     def decode(self, latents: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
         """latents -> (B, 3, T, H, W) in [-1, 1]; `reference` (B, 3, H, W), the clip's first frame,
         is required by a codec with `reference` and refused by one without."""
-        out = self.dec(latents)
+        if self.cfg.reference and reference is None:
+            raise ValueError("this light codec decodes with the clip's first frame: pass reference=(B, 3, H, W)")
+        if not self.cfg.reference and reference is not None:
+            raise ValueError("this light codec was built without reference=True; decode(latents) alone")
+        # The first latent unfolds into s frames of which the first s - 1 are padding; every layer
+        # after the temporal one works per frame, so they are dropped there rather than at the end.
+        out = self.dec[2:](self.dec[:2](latents)[:, :, self.cfg.temporal_factor - 1:])
         if self.cfg.reference:
-            if reference is None:
-                raise ValueError("this light codec decodes with the clip's first frame: pass reference=(B, 3, H, W)")
             ref = self.ref(reference)[:, :, None].expand(-1, -1, out.shape[2], -1, -1)
             out = self.head(torch.cat([out, ref], dim=1))
-        elif reference is not None:
-            raise ValueError("this light codec was built without reference=True; decode(latents) alone")
-        return torch.tanh(out[:, :, self.cfg.temporal_factor - 1:])
+        return torch.tanh(out)
 
     def fit(self, videos: torch.Tensor, steps: int = 200, lr: float = 2e-3, batch: int = 4, seed: int = 0,
             references: torch.Tensor | None = None) -> list[float]:
@@ -152,11 +163,14 @@ class LightCodec(nn.Module):
         gen = torch.Generator().manual_seed(seed)
         opt = torch.optim.AdamW(self.parameters(), lr=lr)
         losses = []
+        low = self.cfg.train_dtype == "bfloat16"
         for _ in range(steps):
             idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
             x = videos[idx]
             ref = references[idx] if references is not None else None
-            loss = CODEC_LOSSES[self.cfg.loss](self.decode(self.encode(x), ref), x)
+            with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=low):
+                y = self.decode(self.encode(x), ref)
+            loss = CODEC_LOSSES[self.cfg.loss](y.float(), x)
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -81,7 +81,8 @@ BUDGETS = {
     "small": dict(decoder=dict(preset="small", steps=2400, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
-                             codec_channels=32, codec_steps=600, codec_loss="l1", background_snap=0.3,
+                             codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
+                             background_snap=0.3,
                              xyz_reference="scene", latent_stats="position", dit_prediction="sample",
                              dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -128,8 +129,10 @@ class PointActionMethod(Method):
     # world model codes XYZ as mu-law companded changes from the first frame; 4: decoder EMA weights and
     # noise draws, demos settle past success (harness.training.CACHE_VERSION 2); 5: small budget 2 noise
     # draws and no text guidance; 6: small decoders 2400 steps, 32 points, half-width RGB CNN; 7: small
-    # world model on the L1 codec, scene-referenced XYZ, per-position latent stats, clean-latent tiny DiT.
-    version = 7
+    # world model on the L1 codec, scene-referenced XYZ, per-position latent stats, clean-latent tiny DiT;
+    # 8: the small codec trains in bfloat16 (PickCube, 600 steps: final L1 0.0207 vs 0.0206 in float32,
+    # 302 s vs 579 s) and skips frame 0's padding copies inside the network.
+    version = 8
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)

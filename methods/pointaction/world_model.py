@@ -98,6 +98,7 @@ class WorldModelConfig:
     spatial_factor: int = 4  # 64 x 64 frames -> 16 x 16 latents
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
+    codec_train_dtype: str = "float32"  # its convolutions' precision in training (LightCodecConfig.train_dtype)
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
     xyz_reference: str = "first"  # "change" coding from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
@@ -152,7 +153,7 @@ class WorldModelConfig:
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
                                 spatial_factor=self.spatial_factor, reference=self.codec_reference,
-                                loss=self.codec_loss)
+                                loss=self.codec_loss, train_dtype=self.codec_train_dtype)
 
 
 def _video(x: np.ndarray) -> torch.Tensor:

@@ -55,6 +55,13 @@ class ManiSkillTask(Task):
         except Exception as e:  # SAPIEN raises RuntimeError for a missing Vulkan device
             raise sapien_failure(e) from e
         u = self.env.unwrapped
+        # ManiSkill hides some markers from its sensor cameras (PickCube's goal_site), as its state
+        # observations carry their positions. Ours carry none and the instruction names the green
+        # goal, so a policy that plans from images must see it: the cameras show every object. The
+        # scene is built once (no reconfiguration between resets), so this holds for every episode.
+        for obj in u._hidden_objects:
+            obj.show_visual()  # building the env rendered once already, hiding them
+        u._hidden_objects.clear()
         space = self.env.action_space
         self._spec = TaskSpec(
             name=self.name, simulator=self.simulator, robot=self.robot, instruction=self.instruction,

@@ -14,6 +14,7 @@ class PickCube(ManiSkillTask):
     instruction = "pick up the red cube and move it to the green goal"
     horizon = 100
     expert = MP
+    version = 2  # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors)
 
 
 class StackCube(ManiSkillTask):
@@ -73,6 +74,7 @@ class PlaceCubeOnTable(ManiSkillTask):
     instruction = "pick up the red cube and place it on the green goal on the table"
     horizon = 100
     expert = MP
+    version = 2  # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors)
 
 
 class StackCubeSwap(ManiSkillTask):
