@@ -7,6 +7,8 @@ persistence baseline that predicts the first frame's pointmap for every future f
 
 Scored over the 48 generated frames (frame 0 is the given observation), on every valid pixel and
 on the robot's pixels alone (the ground-truth robot mask), with 2048 points per frame for Chamfer.
+`--codec-round-trip` also scores the truth passed through the world model's codec and back, the
+best its generator could do.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--task", required=True)
     ap.add_argument("--seeds", nargs=2, type=int, default=[100000, 10], metavar=("FIRST", "COUNT"))
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--codec-round-trip", action="store_true",
+                    help="also score the truth coded and decoded by the world model's codec (generation's ceiling)")
     a = ap.parse_args(argv)
 
     if (a.run is None) == (a.world is None):
@@ -61,7 +65,11 @@ def main(argv=None) -> int:
         gen_s = time.perf_counter() - t
         w2c = gt["camera"].world2cam
         row = {"seed": seed, "gen_s": round(gen_s, 3)}
-        for name, pred in (("model", xyz), ("persistence", persistence_baseline(gt["xyz"]))):
+        preds = [("model", xyz), ("persistence", persistence_baseline(gt["xyz"]))]
+        if a.codec_round_trip:
+            z_rgb, z_xyz = wm.encode(gt["rgb"][None], gt["xyz"][None])
+            preds.append(("codec", wm.decode(z_rgb, z_xyz, gt["rgb"][:1], gt["xyz"][:1], camera=gt["camera"])[1][0]))
+        for name, pred in preds:
             for region, mask in (("all", None), ("robot", gt["robot_mask"])):
                 m = rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=mask, seed=seed)
                 row[f"{name}/{region}/chamfer_l1"] = m["chamfer_l1"]
