@@ -55,8 +55,11 @@ _WORKER_STATE = None
 
 
 def one_thread() -> None:
-    """One BLAS/torch thread per worker process: N workers on N cores, not N x N threads."""
+    """One BLAS/torch thread per worker process: N workers on N cores, not N x N threads. The same for
+    Mesa's software rasteriser (lavapipe / llvmpipe renders SAPIEN's and MuJoCo's cameras on CPU), read
+    when the driver loads: ManiSkill PickCube demos 14.0 s vs 17.1 s a 4-demo batch, alone on 2 cores."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("LP_NUM_THREADS", "1")
     try:
         import torch
 

@@ -48,7 +48,7 @@ def collect() -> dict:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
         "host": socket.gethostname(),
-        "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "CUDA_VISIBLE_DEVICES")
+        "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES")
                 if k in os.environ},
     }
 

@@ -35,6 +35,20 @@ def test_shapes_and_paper_size():
     assert 3e6 < n < 1e7  # six blocks of width 256
 
 
+def test_point_encoder_pools_before_its_last_relu_with_the_same_values_and_gradients():
+    from methods.common.point_encoder import PointNetEncoder
+
+    torch.manual_seed(0)
+    enc = PointNetEncoder((8, 16, 32), out_dim=8)
+    x = torch.randn(2, 3, 20, 3, requires_grad=True)
+    ours = enc(x)
+    (g_ours,) = torch.autograd.grad(ours.square().sum(), x)
+    plain = enc.proj(enc.mlp(x).max(dim=-2).values)  # the ReLU on every point, then the max
+    (g_plain,) = torch.autograd.grad(plain.square().sum(), x)
+    assert torch.equal(ours, plain) and torch.allclose(g_ours, g_plain, atol=1e-6)
+    assert g_ours.abs().sum() > 0
+
+
 def test_augmentation_keeps_shapes_and_moves_points():
     cfg, data = synthetic(n=2)
     p = torch.as_tensor(data["robot"])

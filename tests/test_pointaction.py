@@ -2,6 +2,7 @@
 the runner (trained once, resumed without retraining), and an end-to-end oracle-4d episode."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,6 +69,24 @@ def test_world_model_trains_saves_and_loads_bit_exact(tmp_path):
     assert np.array_equal(r1[0], rgb[0, 0])
     ok = ~np.isnan(xyz[0, 0])
     assert np.array_equal(x1[0][ok], xyz[0, 0][ok]) and np.isfinite(x1).all()
+
+
+def test_world_model_training_does_not_depend_on_what_the_process_drew_before(tmp_path):
+    """A worker may have trained or run anything before it builds a world model: the same seed gives
+    the same checkpoint."""
+    from methods.pointaction.method import _train_world
+
+    rng = np.random.default_rng(0)
+    c2w = np.eye(4)
+    clips = [{"rgb": rng.integers(0, 255, (9, 32, 32, 3)).astype(np.uint8),
+              "xyz": rng.normal(size=(9, 32, 32, 3)).astype(np.float32), "cam2world": c2w} for _ in range(2)]
+    spec = dict(preset="tiny", codec_steps=2, rgb_steps=2, joint_steps=2, spatial_factor=8)
+    for name, state in (("a", 1), ("b", 2)):
+        torch.manual_seed(state)  # another history of global draws
+        torch.rand(state * 7)
+        _train_world(clips, "lift the cube", spec, 5, tmp_path / name, lambda m: None)
+    for f in sorted(p.name for p in (tmp_path / "a").glob("*.safetensors")):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 
 
 def test_first_frame_referencing_round_trips_and_zeroes_what_does_not_move():
@@ -309,6 +328,27 @@ def test_world_model_dit_size_can_differ_from_the_codecs():
     assert small.video().prediction == "velocity"  # what a real Wan / LVP checkpoint outputs
     with pytest.raises(ValueError, match="dit_prediction 'x0'"):
         WorldModelConfig.preset("small", dit_prediction="x0")
+    with pytest.raises(ValueError, match="lr_schedule 'linear'"):
+        WorldModelConfig.preset("small", lr_schedule="linear")
+
+
+def test_world_model_cosine_schedule_anneals_the_dit_stages(monkeypatch):
+    from methods.pointaction import world_model
+
+    lrs = []
+
+    class Recording(torch.optim.AdamW):
+        def step(self, closure=None):
+            lrs.append(self.param_groups[0]["lr"])
+            return super().step(closure)
+
+    monkeypatch.setattr(torch.optim, "AdamW", Recording)
+    p = torch.nn.Parameter(torch.ones(3))
+    world_model._train([p], 1e-2, 10, iter([(None, None)] * 10), "cosine", lambda idx, txt: (p ** 2).sum())
+    cos, lrs[:] = list(lrs), []
+    world_model._train([p], 1e-2, 10, iter([(None, None)] * 10), "constant", lambda idx, txt: (p ** 2).sum())
+    assert cos[0] == pytest.approx(1e-2) and cos[-1] < 1e-3 and all(a > b for a, b in zip(cos, cos[1:]))
+    assert lrs == [pytest.approx(1e-2)] * 10
 
 
 SUITE = """
@@ -375,6 +415,17 @@ def test_oracle_episode_end_to_end_and_resume_without_retraining(tmp_path):
     again = run(opts)
     assert again.ran == 0 and again.skipped == 1 and trained[0].stat().st_mtime_ns == stamp
     assert len(list((tmp_path / "cache" / "demos").iterdir())) == 1
+    # Fitting the same config anew finds its parts in the cache and so never reads the demos.
+    from harness.training import TrainRequest
+    from methods.pointaction.method import PointActionMethod
+
+    done = json.loads(trained[0].read_text())
+    assert "load_demos_s" in done["timings"]  # the first fit built the decoder from them
+    refit = PointActionMethod(PointActionConfig(**done["config"])).fit(TrainRequest(
+        task=done["task"], demos=Path(done["demos"]), out=tmp_path / "refit", cache=tmp_path / "cache" / "components",
+        image_size=tuple(done["image_size"]), seed=done["train_seeds"][0], log=lambda m: None))
+    assert refit == {}
+    assert json.loads((tmp_path / "refit" / "components.json").read_text())["parts"] == meta["parts"]
 
 
 def test_a_bad_variant_in_a_suite_is_refused_before_anything_runs(tmp_path):

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from methods.pointaction.video_model import JointVideoDiT, VideoModelConfig, flow_matching_loss
+from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, diffusion_forcing_levels,
+                                             flow_matching_loss)
 
 
 def latents(b=2, c=4, f=3, h=8, w=8, seed=0):
@@ -142,3 +143,16 @@ def test_a_clean_latent_prediction_is_turned_into_the_flow_velocity_and_learns()
     r, x = sample_joint(model.eval(), rgb[:1, :, :1], xyz[:1, :, :1], 3, text[:1], text[:1], steps=4, cfg_scale=1.0,
                         gen=torch.Generator().manual_seed(7))
     assert torch.isfinite(r).all() and torch.isfinite(x).all() and torch.equal(r[:, :, :1], rgb[:1, :, :1])
+
+
+def test_single_frame_history_option():
+    """p_single_history 1: every history is the first latent frame alone (what a rollout is given);
+    0: the history length is spread over 1 .. F-1 and the draws are those of the option's absence."""
+    tau, hist = diffusion_forcing_levels(256, 13, 0.5, torch.Generator().manual_seed(0), p_single_history=1.0)
+    assert hist[:, 0].all() and not hist[:, 1:].any() and tau.shape == (256, 13)
+    spread = diffusion_forcing_levels(256, 13, 0.5, torch.Generator().manual_seed(0))
+    assert set(spread[1].sum(1).tolist()) == set(range(1, 13))
+    off = diffusion_forcing_levels(256, 13, 0.5, torch.Generator().manual_seed(0), p_single_history=0.0)
+    assert torch.equal(off[0], spread[0]) and torch.equal(off[1], spread[1])
+    half = diffusion_forcing_levels(4000, 13, 0.5, torch.Generator().manual_seed(1), p_single_history=0.5)[1]
+    assert 0.5 < (half.sum(1) == 1).float().mean() < 0.6  # 0.5 + 0.5 / 12

@@ -21,4 +21,6 @@ class PointNetEncoder(nn.Module):
         self.proj = nn.Sequential(nn.Linear(last, out_dim), nn.LayerNorm(out_dim))
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        return self.proj(self.mlp(points).max(dim=-2).values)
+        # ReLU is monotone, so max(relu(x)) == relu(max(x)): the last ReLU runs on one row per frame
+        # instead of one per point (the same values and gradients, a tenth of a decoder step less).
+        return self.proj(torch.relu(self.mlp[:-1](points).max(dim=-2).values))

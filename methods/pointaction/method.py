@@ -131,8 +131,10 @@ class PointActionMethod(Method):
     # draws and no text guidance; 6: small decoders 2400 steps, 32 points, half-width RGB CNN; 7: small
     # world model on the L1 codec, scene-referenced XYZ, per-position latent stats, clean-latent tiny DiT;
     # 8: the small codec trains in bfloat16 (PickCube, 600 steps: final L1 0.0207 vs 0.0206 in float32,
-    # 302 s vs 579 s) and skips frame 0's padding copies inside the network.
-    version = 8
+    # 302 s vs 579 s) and skips frame 0's padding copies inside the network; 9: the world model's weights
+    # are made after seeding (their init had depended on what the worker drew before), fused AdamW for
+    # the decoder and the DiT stages.
+    version = 9
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -156,10 +158,19 @@ class PointActionMethod(Method):
 
         cfg, v = self.config, self.variant
         budget = BUDGETS[cfg.model]
-        t0 = time.perf_counter()
-        clips = list(demo_chunks(request.demos, cfg.frames, cfg.stride))
+        timings: dict = {}
+        loaded: list = []
+
+        def clips() -> list[dict]:
+            # Read on first need only: most of a suite's units find every part they need already
+            # built (by another variant or worker), and reading 80 demos costs 10-20 s.
+            if not loaded:
+                t0 = time.perf_counter()
+                loaded.append(list(demo_chunks(request.demos, cfg.frames, cfg.stride)))
+                timings["load_demos_s"] = round(time.perf_counter() - t0, 2)
+            return loaded[0]
+
         instruction = _instruction(request.demos)
-        timings = {"load_demos_s": round(time.perf_counter() - t0, 2)}
         demos_id = Path(request.demos).name
         paths = {}
 
@@ -188,15 +199,15 @@ class PointActionMethod(Method):
         dec_spec = {**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames, "stride": cfg.stride}
         part("decoder", dec_spec, lambda d: _train_decoder(
             list(demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride))
-            if dec_spec.get("shifts") else clips, dec_spec, request.seed, d, request.log))
+            if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log))
         if v.source == "generated":
             wspec = {**budget["world"], "text_encoder": cfg.text_encoder}
-            part("world", wspec, lambda d: _train_world(clips, instruction, wspec, request.seed, d, request.log))
+            part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log))
             if "robot" in v.inputs and cfg.segmenter == "learned":
                 part("segmenter", budget["segmenter"],
-                     lambda d: _train_segmenter(clips, budget["segmenter"], request.seed, d, request.log))
+                     lambda d: _train_segmenter(clips(), budget["segmenter"], request.seed, d, request.log))
             if v.depth == "posthoc":
-                part("depth", budget["depth"], lambda d: _train_depth(clips, budget["depth"], request.seed, d,
+                part("depth", budget["depth"], lambda d: _train_depth(clips(), budget["depth"], request.seed, d,
                                                                        request.log))
         Path(request.out).mkdir(parents=True, exist_ok=True)
         (Path(request.out) / "components.json").write_text(json.dumps(
@@ -388,6 +399,8 @@ def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, fol
     from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
 
     over = {k: v for k, v in spec.items() if k != "preset"}
+    # Seeded before the weights are made: otherwise their init is whatever a worker drew before.
+    torch.manual_seed(seed)
     wm = PointWorldModel(WorldModelConfig.preset(spec["preset"], **over))
     rgb = np.stack([c["rgb"] for c in clips])
     xyz = np.stack([c["xyz"] for c in clips])

@@ -38,6 +38,9 @@ class VideoModelConfig:
     text_dim: int = 64
     freq_dim: int = 64
     p_clean_history: float = 0.5
+    # The probability that a training clip's history is its first latent frame alone (else its length
+    # is uniform in 1 .. F-1): what every rollout from one observation is given.
+    p_single_history: float = 0.0
     # What the transformer outputs (PREDICTIONS): "velocity" (Wan's, and so any real checkpoint's) or
     # "sample", the clean latent, turned into a velocity for the loss and the sampler (`velocity`).
     prediction: str = "velocity"
@@ -143,10 +146,14 @@ class JointVideoDiT(nn.Module):
         return out[..., : z_rgb.shape[-1]], out[..., z_rgb.shape[-1]:]
 
 
-def diffusion_forcing_levels(b: int, f: int, p_clean_history: float, gen: torch.Generator):
+def diffusion_forcing_levels(b: int, f: int, p_clean_history: float, gen: torch.Generator,
+                             p_single_history: float = 0.0):
     """Per-frame noise levels tau in [0, 1] (B, F) and the history mask: a random split into history
-    (at least one frame) and future, the history with its own level (clean with p_clean_history)."""
+    (at least one frame; the first alone with p_single_history) and future, the history with its own
+    level (clean with p_clean_history)."""
     hist = torch.randint(1, f, (b,), generator=gen)
+    if p_single_history > 0:  # no extra draw otherwise: the same stream as before the option
+        hist = torch.where(torch.rand(b, generator=gen) < p_single_history, 1, hist)
     is_hist = torch.arange(f)[None] < hist[:, None]
     tau_future = torch.rand(b, 1, generator=gen)
     tau_hist = torch.rand(b, 1, generator=gen) * (torch.rand(b, 1, generator=gen) >= p_clean_history)
@@ -164,7 +171,7 @@ def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.T
     """Flow matching with a Diffusion-Forcing history/future split over latent frames."""
     b, _, f = z_rgb.shape[:3]
     z = torch.cat([z_rgb, z_xyz], dim=-1)
-    tau, is_hist = diffusion_forcing_levels(b, f, model.cfg.p_clean_history, gen)
+    tau, is_hist = diffusion_forcing_levels(b, f, model.cfg.p_clean_history, gen, model.cfg.p_single_history)
     eps = torch.randn(z.shape, generator=gen)
     tt = tau[:, None, :, None, None]
     noisy = (1 - tt) * z + tt * eps
@@ -184,11 +191,12 @@ def _prediction_loss(out, noisy, tau, z, eps, is_hist, prediction: str) -> torch
 
 
 def rgb_flow_matching_loss(backbone, z: torch.Tensor, text: torch.Tensor, gen: torch.Generator,
-                           p_clean_history: float = 0.5, prediction: str = "velocity") -> torch.Tensor:
+                           p_clean_history: float = 0.5, prediction: str = "velocity",
+                           p_single_history: float = 0.0) -> torch.Tensor:
     """Stage 1 (standing in for LVP's video pretraining): the same objective on RGB latents alone,
     through the plain backbone."""
     b, _, f, h, w = z.shape
-    tau, is_hist = diffusion_forcing_levels(b, f, p_clean_history, gen)
+    tau, is_hist = diffusion_forcing_levels(b, f, p_clean_history, gen, p_single_history)
     eps = torch.randn(z.shape, generator=gen)
     tt = tau[:, None, :, None, None]
     p_t, p_h, p_w = backbone.config.patch_size

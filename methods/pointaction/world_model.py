@@ -77,6 +77,7 @@ XYZ_REFERENCES = ("first", "scene")
 # its clean-latent guess from pure noise had squared error 0.39 on the XYZ latents, the training
 # set's mean latent 0.15. Centred per position, the mean is zero, where a model starts.
 LATENT_STATS = ("channel", "position")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> dict:
@@ -117,6 +118,10 @@ class WorldModelConfig:
     sample_steps: int = 8
     batch: int = 4
     lr: float = 1e-3
+    # The DiT stages' learning rate over their steps: "constant", or "cosine" (annealed to 0 by the
+    # last step, as the decoder trains).
+    lr_schedule: str = "constant"
+    single_history: float = 0.0  # VideoModelConfig.p_single_history, for both DiT stages
     cfg_scale: float = 2.5
     text_dropout: float = 0.1
     text_encoder: str = "hashed"  # "umt5" with text_encoder_path: Wan's real text encoder
@@ -138,6 +143,10 @@ class WorldModelConfig:
         if self.dit and self.dit not in DIT_PRESETS:
             raise ValueError(f"world model dit {self.dit!r}: a DiT size preset, one of {sorted(DIT_PRESETS)}, "
                              "or '' for the model's own")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"world model lr_schedule {self.lr_schedule!r}: choose one of {list(LR_SCHEDULES)}")
+        if not 0 <= self.single_history <= 1:
+            raise ValueError(f"world model single_history {self.single_history}: a probability in [0, 1]")
         if not 0 <= self.background_snap < 1:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
@@ -148,7 +157,7 @@ class WorldModelConfig:
 
     def video(self) -> VideoModelConfig:
         return VideoModelConfig.preset(self.dit or self.model, latent_channels=self.latent_channels,
-                                       prediction=self.dit_prediction)
+                                       prediction=self.dit_prediction, p_single_history=self.single_history)
 
     def codec(self) -> LightCodecConfig:
         return LightCodecConfig(channels=self.codec_channels, latent_channels=self.latent_channels,
@@ -463,9 +472,10 @@ class PointWorldModel:
         # Stage 1: RGB only, plain backbone.
         backbone = self.dit.transformer
         t1 = time.perf_counter()
-        losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(),
+        losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(), cfg.lr_schedule,
                         lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen,
-                                                                prediction=cfg.dit_prediction))
+                                                                prediction=cfg.dit_prediction,
+                                                                p_single_history=cfg.single_history))
         out["rgb_s"], out["rgb_loss"] = time.perf_counter() - t1, _ends(losses)
         log(f"  stage 1 (RGB pretrain): {cfg.rgb_steps} steps, loss {_fmt(losses)}, {out['rgb_s']:.0f} s")
         # Stage 2: joint RGB | XYZ with LoRA adapters; the backbone stays frozen.
@@ -473,7 +483,7 @@ class PointWorldModel:
         self.lora = True
         params = [p for n, p in self.dit.named_parameters() if n in set(trainable)]
         t2 = time.perf_counter()
-        losses = _train(params, cfg.lr, cfg.joint_steps, batches(),
+        losses = _train(params, cfg.lr, cfg.joint_steps, batches(), cfg.lr_schedule,
                         lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
         out["joint_s"], out["joint_loss"] = time.perf_counter() - t2, _ends(losses)
         log(f"  stage 2 (joint RGB-XYZ, LoRA rank {cfg.lora_rank}): {cfg.joint_steps} steps, loss "
@@ -544,9 +554,10 @@ class PointWorldModel:
         return wm
 
 
-def _train(params, lr: float, steps: int, batches, loss_fn) -> list[float]:
+def _train(params, lr: float, steps: int, batches, schedule: str, loss_fn) -> list[float]:
     params = list(params)
-    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0)
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0, fused=True)  # one kernel for all parameters
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps)) if schedule == "cosine" else None
     losses = []
     for _, (idx, txt) in zip(range(steps), batches):
         loss = loss_fn(idx, txt)
@@ -554,6 +565,8 @@ def _train(params, lr: float, steps: int, batches, loss_fn) -> list[float]:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)
         opt.step()
+        if sched is not None:
+            sched.step()
         losses.append(loss.item())
     return losses
 
