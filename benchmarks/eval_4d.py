@@ -7,8 +7,9 @@ persistence baseline that predicts the first frame's pointmap for every future f
 
 Scored over the 48 generated frames (frame 0 is the given observation), on every valid pixel and
 on the robot's pixels alone (the ground-truth robot mask), with 2048 points per frame for Chamfer.
-`--codec-round-trip` also scores the truth passed through the world model's codec and back, the
-best its generator could do.
+The summary also gives each prediction's mean Chamfer-L1 over frames 1-16, 17-32 and 33-48 (where
+in the clip it gains or loses on persistence). `--codec-round-trip` also scores the truth passed
+through the world model's codec and back, the best its generator could do.
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+# Frame spans for the per-frame summary: the clip's first, middle and last 16 generated frames.
+FRAME_SPANS = ((0, 16), (16, 32), (32, 48))
+
+
 def world_model_of(run_dir: Path, task: str) -> tuple[Path, tuple[int, int]]:
     for trained in sorted(Path(run_dir).glob("artifacts/train-*/trained.json")):
         meta = json.loads(trained.read_text())
@@ -35,7 +40,7 @@ def world_model_of(run_dir: Path, task: str) -> tuple[Path, tuple[int, int]]:
 
 def main(argv=None) -> int:
     from harness.catalog import TASKS
-    from harness.metrics4d import persistence_baseline, rollout_metrics
+    from harness.metrics4d import frame_metrics, persistence_baseline, rollout_metrics
     from methods.pointaction.world_model import PointWorldModel
     from tasks.base import TaskOptions
     from tasks.chunks import expert_chunk
@@ -57,7 +62,7 @@ def main(argv=None) -> int:
     wm = PointWorldModel.load(wm_dir)
     cls = TASKS.get(a.task)
     task = cls(TaskOptions(render=True, image_size=size, regime=cls.regimes[0]))
-    rows = []
+    rows, curves = [], {}
     for seed in range(a.seeds[0], a.seeds[0] + a.seeds[1]):
         gt = expert_chunk(task, seed)
         t = time.perf_counter()
@@ -74,13 +79,19 @@ def main(argv=None) -> int:
                 m = rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=mask, seed=seed)
                 row[f"{name}/{region}/chamfer_l1"] = m["chamfer_l1"]
                 row[f"{name}/{region}/abs_rel"] = m["abs_rel"]
+            # Where in the clip the error is (every valid pixel): frame t's Chamfer-L1, t = 1 ... 48.
+            curves.setdefault(name, []).append(
+                [f.chamfer_l1 for f in frame_metrics(pred, gt["xyz"], w2c, gt["valid"], seed=seed)])
         rows.append(row)
         print(json.dumps(row), file=sys.stderr)
     task.close()
     keys = [k for k in rows[0] if "/" in k]
     summary = {"task": a.task, "run": str(a.run), "world_model": str(wm_dir), "seeds": a.seeds,
                "frames": 49, "image_size": list(size), "mean": {k: float(np.nanmean([r[k] for r in rows])) for k in keys},
-               "gen_s_mean": float(np.mean([r["gen_s"] for r in rows])), "episodes": rows,
+               "gen_s_mean": float(np.mean([r["gen_s"] for r in rows])),
+               "chamfer_l1_by_frames": {name: {f"{a + 1}-{b}": float(np.mean([c[a:b] for c in cs]))
+                                               for a, b in FRAME_SPANS} for name, cs in curves.items()},
+               "episodes": rows,
                "note": "world model: " + PointWorldModel.name}
     text = json.dumps(summary, indent=2)
     if a.out:
@@ -88,6 +99,8 @@ def main(argv=None) -> int:
         a.out.write_text(text + "\n")
     for k in keys:
         print(f"{k:40s} {summary['mean'][k]:.4f}")
+    for name, spans in summary["chamfer_l1_by_frames"].items():
+        print(f"{name:12s} Chamfer-L1 by frames: " + ", ".join(f"{k} {v:.4f}" for k, v in spans.items()))
     return 0
 
 

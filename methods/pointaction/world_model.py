@@ -119,9 +119,11 @@ class WorldModelConfig:
     batch: int = 4
     lr: float = 1e-3
     # The DiT stages' learning rate over their steps: "constant", or "cosine" (annealed to 0 by the
-    # last step, as the decoder trains).
+    # last step, as the decoder trains). `single_history`: VideoModelConfig.p_single_history, for both
+    # stages. Neither helped the small PickCube model (20 held-out seeds, Chamfer-L1; the same recipe
+    # retrained scores 0.0123-0.0131, persistence 0.0121): cosine 0.0140, single_history 0.5 0.0132.
     lr_schedule: str = "constant"
-    single_history: float = 0.0  # VideoModelConfig.p_single_history, for both DiT stages
+    single_history: float = 0.0
     cfg_scale: float = 2.5
     text_dropout: float = 0.1
     text_encoder: str = "hashed"  # "umt5" with text_encoder_path: Wan's real text encoder
