@@ -303,6 +303,17 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
     again = PointWorldModel.load(tmp_path / "wm")
     assert np.array_equal(again.background, wm.background) and np.array_equal(again.background_origin, c2w[:3, 3])
     assert np.array_equal(again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)[1], x)
+    import dataclasses
+
+    c, _ = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    diff = np.abs(c[1:].astype(int) - c[:1]).max(-1)
+    threshold = (np.median(diff) + 0.5) / 255  # about half the pixels count as still
+    again.cfg = dataclasses.replace(again.cfg, colour_snap=threshold)  # and where the colour stays, the points do
+    c, xs = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    still = diff < threshold * 255
+    assert 0 < still.sum() < still.size
+    assert np.array_equal(xs[1:][still], np.broadcast_to(xyz[0, :1], xs[1:].shape)[still])
+    assert np.array_equal(xs[1:][~still], x[1:][~still])
     moved = np.stack([c2w] * 3)
     moved[1, 0, 3] = 0.5
     other = PointWorldModel(wm.cfg)
@@ -310,6 +321,26 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
     assert other.background is None
     with pytest.raises(ValueError, match="background_snap"):
         WorldModelConfig(background_snap=1.5)
+
+
+def test_still_colour_snap_keeps_the_first_frames_points_where_the_colour_did_not_change():
+    from methods.pointaction.world_model import WorldModelConfig, still_colour_snap
+
+    rng = np.random.default_rng(0)
+    rgb = np.full((1, 3, 4, 5, 3), 100, np.uint8)
+    rgb[0, 1, 0, 0, 2] = 140  # one channel changes by 40 / 255: moved
+    rgb[0, 1, 0, 1, 0] = 110  # by 10 / 255: still, under the threshold 0.1
+    rgb[0, 2, 1, :] = 200  # a whole row in frame 2
+    first = rng.normal(size=(1, 1, 4, 5, 3)).astype(np.float32)
+    later = rng.normal(size=(1, 2, 4, 5, 3)).astype(np.float32)
+    out = still_colour_snap(later, first, rgb, 0.1)
+    moved = np.zeros((1, 2, 4, 5), bool)
+    moved[0, 0, 0, 0] = moved[0, 1, 1, :] = True
+    assert np.array_equal(out[moved], later[moved])
+    assert np.array_equal(out[~moved], np.broadcast_to(first, later.shape)[~moved])
+    assert np.array_equal(still_colour_snap(later, first, rgb, 0.0), later)  # 0: nothing counts as still
+    with pytest.raises(ValueError, match="colour_snap"):
+        WorldModelConfig(colour_snap=1.0)
 
 
 def test_world_model_dit_size_can_differ_from_the_codecs():

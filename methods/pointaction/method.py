@@ -72,17 +72,24 @@ BUDGETS = {
     # (2400 steps: 25/30, and 25/30 on the next 30 seeds) at half the encoder's cost, and a half-width
     # CNN for the RGB inputs pays for the rest: 2400 steps cost about 1.2x what 1200 did. Noise draws
     # per encoded example: 2 (1 draw: 21/30 at 2400 steps, 23/30 at 3600; at 1200 steps 4 draws 21/30).
+    # The ablation's oracle row (10 + 10 held-out seeds per task) at 1800 steps: 9 + 9 on each of PickCube,
+    # PushCube and Lift, as at 2400 (version 9's run), for 3/4 of the decoders' time; 1200 steps of 16
+    # examples with 1 draw (about half the time) fell to 7 + 7 on PickCube and 6 + 6 on Lift.
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
     # Its recipe (README, "The world model"): an L1 light codec of 32 channels, 600 steps, background
     # snap 0.3; XYZ coded from the demos' median scene; latents centred per position; the tiny DiT
     # predicting the clean latent, 1600 + 1600 steps at lr 1e-3. 20 held-out runs, Chamfer-L1 / AbsRel:
     # Lift 0.0067 / 0.039 and PushCube 0.0110 / 0.137, persistence 0.0079 / 0.082 and 0.0126 / 0.148.
-    "small": dict(decoder=dict(preset="small", steps=2400, batch=8, n_points=32, lr=1e-3, noise_draws=2,
+    # colour_snap 0.15 chosen on other held-out seeds (100500-19; version 9's models, Chamfer-L1 / AbsRel,
+    # without -> with): Lift 0.0068 / 0.042 -> 0.0063 / 0.054, PushCube 0.0106 / 0.133 -> 0.0102 / 0.131,
+    # PickCube 0.0126 / 0.238 -> 0.0105 / 0.218; persistence 0.0078 / 0.083, 0.0123 / 0.142, 0.0112 / 0.199.
+    # 0.3 was worse on PushCube (0.0116) and Lift (0.0069), 0.1 about the same as 0.15.
+    "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
                              codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
-                             background_snap=0.3,
+                             background_snap=0.3, colour_snap=0.15,
                              xyz_reference="scene", latent_stats="position", dit_prediction="sample",
                              dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -133,8 +140,8 @@ class PointActionMethod(Method):
     # 8: the small codec trains in bfloat16 (PickCube, 600 steps: final L1 0.0207 vs 0.0206 in float32,
     # 302 s vs 579 s) and skips frame 0's padding copies inside the network; 9: the world model's weights
     # are made after seeding (their init had depended on what the worker drew before), fused AdamW for
-    # the decoder and the DiT stages.
-    version = 9
+    # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15.
+    version = 10
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)

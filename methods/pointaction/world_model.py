@@ -105,6 +105,9 @@ class WorldModelConfig:
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off.
     background_snap: float = 0.0
+    # Later frames' points are their first frame's where the generated RGB has not changed from frame 0
+    # (every channel within this fraction of full scale); 0: off (still_colour_snap).
+    colour_snap: float = 0.0
     # The DiT's size preset where it differs from `model`'s ("": the same). PickCube, 20 held-out seeds,
     # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0147 / 0.233, the tiny one at 1600 + 1600
     # (about the same CPU time) 0.0149 / 0.231; persistence 0.0121 / 0.231.
@@ -149,6 +152,9 @@ class WorldModelConfig:
             raise ValueError(f"world model lr_schedule {self.lr_schedule!r}: choose one of {list(LR_SCHEDULES)}")
         if not 0 <= self.single_history <= 1:
             raise ValueError(f"world model single_history {self.single_history}: a probability in [0, 1]")
+        if not 0 <= self.colour_snap < 1:
+            raise ValueError(f"world model colour_snap {self.colour_snap}: a fraction of the RGB range in [0, 1) "
+                             "(0: off)")
         if not 0 <= self.background_snap < 1:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
@@ -294,6 +300,21 @@ def snap_to_background(later: np.ndarray, first: np.ndarray, origin: np.ndarray,
     return (origin + depth[..., None] * rays).astype(np.float32)
 
 
+def still_colour_snap(later: np.ndarray, first: np.ndarray, rgb: np.ndarray, threshold: float) -> np.ndarray:
+    """Generated points (N, T-1, H, W, 3) -> the same, with the first frame's point `first` (N, 1, H, W, 3)
+    wherever the generated colour of that pixel (rgb (N, T, H, W, 3) uint8, frame 0 the given one) is
+    within `threshold` of full scale of frame 0's on every channel.
+    Why: what keeps its colour has (almost always) not moved, and the generator's colour is sharper than
+    its XYZ, whose coarse latent leaves a centimetre or two of error on what stands still (PickCube, the
+    small model, 8 held-out clips: 2.1 cm mean on unmoved pixels, its codec's round trip 1.0 cm). A moving
+    surface of one colour is the exception it gets wrong, so AbsRel can lose while Chamfer-L1 gains
+    (version 9's small models, held-out seeds 100500-19, threshold 0.15: Chamfer-L1 better on all three
+    tasks, AbsRel on Lift 0.042 -> 0.054, on PickCube 0.238 -> 0.218; method.py's BUDGETS has the rest)."""
+    diff = np.abs(rgb[:, 1:].astype(np.int16) - rgb[:, :1].astype(np.int16)).max(-1)
+    still = (diff < threshold * 255)[..., None]
+    return np.where(still, first, later).astype(np.float32)
+
+
 class PointWorldModel:
     """Generates a 49-frame RGB + world-frame XYZ clip from the first observation and the instruction."""
 
@@ -398,6 +419,8 @@ class PointWorldModel:
                 later = onto_rays(later, origin, rays)
         if camera is not None and self._snaps(camera, shape):
             later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
+        if self.cfg.colour_snap > 0:
+            later = still_colour_snap(later, first, rgb, self.cfg.colour_snap)
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
     def _snaps(self, camera, shape: tuple[int, int]) -> bool:
