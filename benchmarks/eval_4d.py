@@ -40,7 +40,7 @@ def world_model_of(run_dir: Path, task: str) -> tuple[Path, tuple[int, int]]:
 
 def main(argv=None) -> int:
     from harness.catalog import TASKS
-    from harness.metrics4d import frame_metrics, persistence_baseline, rollout_metrics
+    from harness.metrics4d import frame_metrics, persistence_baseline, rollout_metrics, summarise_frames
     from methods.pointaction.world_model import PointWorldModel
     from tasks.base import TaskOptions
     from tasks.chunks import expert_chunk
@@ -75,13 +75,14 @@ def main(argv=None) -> int:
             z_rgb, z_xyz = wm.encode(gt["rgb"][None], gt["xyz"][None])
             preds.append(("codec", wm.decode(z_rgb, z_xyz, gt["rgb"][:1], gt["xyz"][:1], camera=gt["camera"])[1][0]))
         for name, pred in preds:
-            for region, mask in (("all", None), ("robot", gt["robot_mask"])):
-                m = rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=mask, seed=seed)
+            # Every valid pixel's frames are kept for where in the clip the error is (frame t, t = 1 ... 48).
+            per = frame_metrics(pred, gt["xyz"], w2c, gt["valid"], seed=seed)
+            curves.setdefault(name, []).append([f.chamfer_l1 for f in per])
+            for region, m in (("all", summarise_frames(per)),
+                              ("robot", rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=gt["robot_mask"],
+                                                        seed=seed))):
                 row[f"{name}/{region}/chamfer_l1"] = m["chamfer_l1"]
                 row[f"{name}/{region}/abs_rel"] = m["abs_rel"]
-            # Where in the clip the error is (every valid pixel): frame t's Chamfer-L1, t = 1 ... 48.
-            curves.setdefault(name, []).append(
-                [f.chamfer_l1 for f in frame_metrics(pred, gt["xyz"], w2c, gt["valid"], seed=seed)])
         rows.append(row)
         print(json.dumps(row), file=sys.stderr)
     task.close()

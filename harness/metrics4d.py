@@ -23,6 +23,7 @@ __all__ = [
     "frame_metrics",
     "persistence_baseline",
     "rollout_metrics",
+    "summarise_frames",
 ]
 
 
@@ -215,7 +216,12 @@ def rollout_metrics(
     ``skip_first``. Returns ``{"chamfer_l1", "abs_rel", "frames"}`` where
     ``frames`` counts the frames scored; with none, both means are NaN.
     """
-    per = frame_metrics(pred_xyz, truth_xyz, world2cam, truth_valid, mask, n_points, seed, skip_first)
+    return summarise_frames(frame_metrics(pred_xyz, truth_xyz, world2cam, truth_valid, mask, n_points, seed,
+                                          skip_first))
+
+
+def summarise_frames(per: list[FrameMetrics]) -> dict:
+    """``frame_metrics``' list -> ``rollout_metrics``' dict (for a caller that also wants the frames)."""
     if not per:
         return {"chamfer_l1": float("nan"), "abs_rel": float("nan"), "frames": 0}
     ars = [f.abs_rel for f in per if not np.isnan(f.abs_rel)]

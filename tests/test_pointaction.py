@@ -1,6 +1,7 @@
 """PointAction as a harness method: configs, action space, world model checkpoints, training units in
 the runner (trained once, resumed without retraining), and an end-to-end oracle-4d episode."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -302,10 +303,8 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
     wm.save(tmp_path / "wm")
     again = PointWorldModel.load(tmp_path / "wm")
     assert np.array_equal(again.background, wm.background) and np.array_equal(again.background_origin, c2w[:3, 3])
-    assert np.array_equal(again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)[1], x)
-    import dataclasses
-
-    c, _ = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    c, x_again = again.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
+    assert np.array_equal(x_again, x)
     diff = np.abs(c[1:].astype(int) - c[:1]).max(-1)
     threshold = (np.median(diff) + 0.5) / 255  # about half the pixels count as still
     again.cfg = dataclasses.replace(again.cfg, colour_snap=threshold)  # and where the colour stays, the points do
