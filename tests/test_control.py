@@ -51,3 +51,21 @@ def test_expert_runs_settle_past_their_first_success():
     assert n == min(len(flags) + SETTLE_STEPS, task.spec.horizon)
     with pytest.raises(ValueError, match="settle"):
         ExpertRun(task, SEEDS[0], settle=-1)
+
+
+def test_an_expert_run_depends_on_its_seed_alone():
+    """The same seed's expert run, state step by step, in a fresh task and in one that has just run
+    another episode. PhysX keeps state across resets of one scene; before ManiSkill tasks rebuilt it
+    on each reset, PushCube 100002 after 100007 drifted from step 44 (joints 6 mm off)."""
+    from harness.catalog import TASKS
+    from tasks.chunks import ExpertRun
+
+    cls = TASKS.get("maniskill/PushCube")
+
+    def states(task, seed):
+        return np.stack([obs.proprio for obs, _, _ in ExpertRun(task, seed)])
+
+    fresh = states(cls(TaskOptions()), 100002)
+    used = cls(TaskOptions())
+    states(used, 100007)
+    np.testing.assert_array_equal(states(used, 100002), fresh)

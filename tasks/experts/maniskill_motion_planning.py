@@ -27,7 +27,8 @@ def _planning_env(env_id: str, robot_uid: str, control: str):
     import tasks.maniskill.custom_envs  # noqa: F401
 
     return gym.make(env_id, obs_mode="none", control_mode=control, sim_backend="cpu",
-                    render_backend="cpu", robot_uids=robot_uid, max_episode_steps=100_000)
+                    render_backend="cpu", robot_uids=robot_uid, max_episode_steps=100_000,
+                    reconfiguration_freq=1)  # a plan depends on its seed alone (see tasks/maniskill/adapter.py)
 
 
 def plan_actions(env_id: str, robot_uid: str, control: str, seed: int, solution: str | None = None) -> np.ndarray:

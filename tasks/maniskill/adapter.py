@@ -31,6 +31,8 @@ class ManiSkillTask(Task):
     control = "pd_joint_pos"
     # ManiSkill's motion-planning solution to use (its env id); defaults to env_id.
     solution: ClassVar[str | None] = None
+    # 2: every reset rebuilds the scene, so an episode depends on its seed alone (reconfiguration_freq)
+    version: ClassVar[int] = 2
 
     def _build(self) -> None:
         configure_rendering()
@@ -46,7 +48,11 @@ class ManiSkillTask(Task):
         kwargs = dict(obs_mode=obs_mode, control_mode=self.control, sim_backend="cpu",
                       render_backend="cpu", robot_uids=self.robot_uid,
                       # The runner enforces the horizon; experts may run past the env's default.
-                      max_episode_steps=10 * self.horizon)
+                      max_episode_steps=10 * self.horizon,
+                      # Every reset rebuilds the scene: PhysX keeps state across resets of one scene, so
+                      # a seed's episode depended on the episodes run before it in the same process
+                      # (PushCube 100002 after 100007: joints 6 mm off from step 44). ~0.2 s a reset.
+                      reconfiguration_freq=1)
         if self.options.render:
             kwargs["sensor_configs"] = dict(width=w, height=h)
         self._obs_mode = obs_mode
@@ -55,13 +61,7 @@ class ManiSkillTask(Task):
         except Exception as e:  # SAPIEN raises RuntimeError for a missing Vulkan device
             raise sapien_failure(e) from e
         u = self.env.unwrapped
-        # ManiSkill hides some markers from its sensor cameras (PickCube's goal_site), as its state
-        # observations carry their positions. Ours carry none and the instruction names the green
-        # goal, so a policy that plans from images must see it: the cameras show every object. The
-        # scene is built once (no reconfiguration between resets), so this holds for every episode.
-        for obj in u._hidden_objects:
-            obj.show_visual()  # building the env rendered once already, hiding them
-        u._hidden_objects.clear()
+        self._scene_built()
         space = self.env.action_space
         self._spec = TaskSpec(
             name=self.name, simulator=self.simulator, robot=self.robot, instruction=self.instruction,
@@ -69,6 +69,16 @@ class ManiSkillTask(Task):
             action_low=np.asarray(space.low, np.float32).reshape(-1),
             action_high=np.asarray(space.high, np.float32).reshape(-1),
             control_dt=float(1.0 / u.control_freq), proprio_dim=16, image_size=(h, w))
+
+    def _scene_built(self) -> None:
+        """What each (re)built scene needs before its first observation."""
+        u = self.env.unwrapped
+        # ManiSkill hides some markers from its sensor cameras (PickCube's goal_site), as its state
+        # observations carry their positions. Ours carry none and the instruction names the green
+        # goal, so a policy that plans from images must see it: the cameras show every object.
+        for obj in u._hidden_objects:
+            obj.show_visual()  # the build rendered once already, hiding them
+        u._hidden_objects.clear()
         robot_links = {link.name for link in u.agent.robot.links}
         self._robot_ids = np.array(sorted(
             i for i, obj in u.segmentation_id_map.items()
@@ -79,9 +89,12 @@ class ManiSkillTask(Task):
         return self._spec
 
     def reset(self, seed: int) -> Observation:
+        obs, _ = self.env.reset(seed=int(seed))  # rebuilds the scene (reconfiguration_freq=1)
+        self._scene_built()
         if self.options.regime == "ood-env":
-            self._apply_appearance(ood_appearance(seed))  # before reset, so its render shows it
-        obs, _ = self.env.reset(seed=int(seed))
+            self._apply_appearance(ood_appearance(seed))
+        if self.options.render:
+            obs = self.env.unwrapped.get_obs()  # render again: reset's render hid the markers
         return self._observation(obs)
 
     def _apply_appearance(self, look: Appearance) -> None:
@@ -98,14 +111,11 @@ class ManiSkillTask(Task):
                     for piece in getattr(shape, "parts", [shape]):
                         piece.material.base_color_texture = None  # the texture is training's look
                         piece.material.base_color = [*look.rgb(part).tolist(), 1.0]
-        if not hasattr(self, "_lights"):  # the scene's own lighting, kept to scale from
-            self._lights = [(c, np.array(c.color)) for sub in u.scene.sub_scenes for e in sub.entities
-                            for c in e.components if "Light" in type(c).__name__]
-            self._ambient = [np.array(sub.ambient_light) for sub in u.scene.sub_scenes]
-        for light, colour in self._lights:
-            light.color = (colour * look.light_scale).tolist()
-        for sub, ambient in zip(u.scene.sub_scenes, self._ambient):
-            sub.ambient_light = (ambient * look.light_scale).tolist()
+        # The scene was just built with its own lighting (every reset rebuilds it): scale that once.
+        for sub in u.scene.sub_scenes:
+            for light in (c for e in sub.entities for c in e.components if "Light" in type(c).__name__):
+                light.color = (np.array(light.color) * look.light_scale).tolist()
+            sub.ambient_light = (np.array(sub.ambient_light) * look.light_scale).tolist()
 
     def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
         u = self.env.unwrapped

@@ -14,7 +14,9 @@ class PickCube(ManiSkillTask):
     instruction = "pick up the red cube and move it to the green goal"
     horizon = 100
     expert = MP
-    version = 2  # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors)
+    # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors); 3: every reset
+    # rebuilds the scene (ManiSkillTask.version)
+    version = 3
 
 
 class StackCube(ManiSkillTask):
@@ -74,7 +76,9 @@ class PlaceCubeOnTable(ManiSkillTask):
     instruction = "pick up the red cube and place it on the green goal on the table"
     horizon = 100
     expert = MP
-    version = 2  # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors)
+    # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors); 3: every reset
+    # rebuilds the scene (ManiSkillTask.version)
+    version = 3
 
 
 class StackCubeSwap(ManiSkillTask):
