@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from typing import ClassVar
 
 import numpy as np
@@ -51,7 +52,7 @@ class ManiSkillTask(Task):
                       max_episode_steps=10 * self.horizon,
                       # Every reset rebuilds the scene: PhysX keeps state across resets of one scene, so
                       # a seed's episode depended on the episodes run before it in the same process
-                      # (PushCube 100002 after 100007: joints 6 mm off from step 44). ~0.2 s a reset.
+                      # (PushCube 100002 after 100007: joints 6 mm off from step 44). ~0.16 s a reset.
                       reconfiguration_freq=1)
         if self.options.render:
             kwargs["sensor_configs"] = dict(width=w, height=h)
@@ -89,13 +90,28 @@ class ManiSkillTask(Task):
         return self._spec
 
     def reset(self, seed: int) -> Observation:
-        obs, _ = self.env.reset(seed=int(seed))  # rebuilds the scene (reconfiguration_freq=1)
+        # Rebuilds the scene (reconfiguration_freq=1). Its first frame is rendered only once the new
+        # scene shows its markers and wears the regime's look.
+        with self._state_only(self.options.render):
+            obs, _ = self.env.reset(seed=int(seed))
         self._scene_built()
         if self.options.regime == "ood-env":
             self._apply_appearance(ood_appearance(seed))
         if self.options.render:
-            obs = self.env.unwrapped.get_obs()  # render again: reset's render hid the markers
+            obs = self.env.unwrapped.get_obs()
         return self._observation(obs)
+
+    @contextmanager
+    def _state_only(self, on: bool = True):
+        """ManiSkill renders in get_obs at the end of reset and step, by obs_mode: in here, with `on`,
+        they render nothing and leave the simulation as it is."""
+        u = self.env.unwrapped
+        if on:
+            u._obs_mode = "state_dict"
+        try:
+            yield
+        finally:
+            u._obs_mode = self._obs_mode
 
     def _apply_appearance(self, look: Appearance) -> None:
         import sapien
@@ -118,16 +134,9 @@ class ManiSkillTask(Task):
             sub.ambient_light = (np.array(sub.ambient_light) * look.light_scale).tolist()
 
     def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
-        u = self.env.unwrapped
         images = self.options.render and observe
-        if self.options.render and not observe:
-            # ManiSkill renders in get_obs at the end of step, by obs_mode: a state-only step renders
-            # nothing and leaves the simulation as it is (the next observing step renders as usual).
-            u._obs_mode = "state_dict"
-        try:
+        with self._state_only(self.options.render and not observe):  # the next observing step renders
             obs, _, _, _, info = self.env.step(self.check_action(action))
-        finally:
-            u._obs_mode = self._obs_mode
         return StepResult(self._observation(obs, images), bool(_np(info["success"])))
 
     def close(self) -> None:
