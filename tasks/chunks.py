@@ -10,6 +10,7 @@ decoder trained on demos run on a generated clip and on an expert's replayed fut
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 from typing import Iterator
 
@@ -117,3 +118,42 @@ def demo_chunks(root: Path, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_
         yield {"rgb": ep["rgb"], "xyz": ep["xyz"], "robot_mask": ep["robot_mask"], "valid": ep["depth"] > 0,
                "state": ep["state"], "ee_pose": ee_all[ai], "episode_index": e,
                "intrinsics": ep["intrinsics"][0], "cam2world": ep["cam2world"][0]}
+
+
+# Demo chunks this process has read, oldest first. A suite trains several parts on one task's demos
+# (a decoder per variant, the world model, the segmenter, the depth net), one unit at a time per
+# worker, tasks interleaved; decoding 80 demos' videos costs 10-20 s each time. The cap (bytes of
+# arrays held) keeps a paper-size dataset from being held: past it, the oldest entries go.
+_READ: OrderedDict = OrderedDict()
+READ_CACHE_BYTES = 2 << 30
+
+
+def _fingerprint(root: Path) -> tuple:
+    # Size and mtime of every file: a folder re-recorded in place is read again.
+    return tuple((str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns)
+                 for p in sorted(root.rglob("*")) if p.is_file())
+
+
+def _nbytes(clip: dict) -> int:
+    return sum(v.nbytes for v in clip.values() if isinstance(v, np.ndarray))
+
+
+def shared_demo_chunks(root: Path, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> list[dict]:
+    """`demo_chunks` as a list, read once per process while the folder is unchanged. Its arrays are
+    read-only, so no trainer can change what the next one reads (a trainer that writes must copy)."""
+    root = Path(root).resolve()
+    key = (str(root), frames, stride, _fingerprint(root))
+    if key in _READ:
+        _READ.move_to_end(key)
+        return _READ[key]
+    clips = list(demo_chunks(root, frames, stride))
+    for clip in clips:
+        for v in clip.values():
+            if isinstance(v, np.ndarray):
+                v.flags.writeable = False
+    _READ[key] = clips
+    while len(_READ) > 1 and sum(_nbytes(c) for cs in _READ.values() for c in cs) > READ_CACHE_BYTES:
+        _READ.popitem(last=False)
+    if sum(_nbytes(c) for c in clips) > READ_CACHE_BYTES:
+        _READ.pop(key)  # too big to hold: the caller has it, the next caller reads again
+    return clips

@@ -1,8 +1,10 @@
-"""Process-level environment set-up shared by the simulator adapters: rendering back-ends and the
-messages that name the missing system package when a simulator cannot start."""
+"""Process-level environment set-up shared by the simulator adapters: rendering back-ends, the
+garbage collector around scene rebuilds, and the messages that name the missing system package when
+a simulator cannot start."""
 
 from __future__ import annotations
 
+import gc
 import os
 import tempfile
 
@@ -20,6 +22,25 @@ def configure_rendering() -> None:
         path = os.path.join(tempfile.gettempdir(), f"harness-xdg-{os.getuid()}")
         os.makedirs(path, mode=0o700, exist_ok=True)
         os.environ["XDG_RUNTIME_DIR"] = path
+
+
+_FROZEN = False
+
+
+def freeze_loaded_objects() -> None:
+    """Once per process, before its first ManiSkill env: collect, then leave every object the process
+    holds by then (the interpreter's, torch's, SAPIEN's modules) out of later full collections.
+    Why: ManiSkill's scene rebuild (every reset here, reconfiguration_freq=1) runs a full
+    `gc.collect()`, which walks all ~330k objects a worker holds to free the ~220 that the old scene
+    left in reference cycles: 0.25 s of a 0.34 s PickCube reset. After the freeze it walks only what
+    came since: 0.10 s a reset, the same objects freed, memory flat over 200 resets. What is frozen
+    and dies later in a cycle is never freed; made once, before any scene, that is nothing of the
+    simulator's."""
+    global _FROZEN
+    if not _FROZEN:
+        gc.collect()  # what is garbage now is freed, not frozen
+        gc.freeze()
+        _FROZEN = True
 
 
 def sapien_failure(err: BaseException) -> SimulatorUnavailable:

@@ -69,3 +69,26 @@ def test_an_expert_run_depends_on_its_seed_alone():
     used = cls(TaskOptions())
     states(used, 100007)
     np.testing.assert_array_equal(states(used, 100002), fresh)
+
+
+def test_scene_rebuilds_free_the_old_scene_past_the_frozen_heap():
+    """ManiSkill rebuilds its scene on every reset and runs a full collection for what the old one
+    left in cycles; the objects loaded before the first env are frozen once (sim_env), so that
+    collection walks only newer ones. The rebuilds must still free every old scene, and no reset
+    may freeze again (which would keep old scenes forever)."""
+    import gc
+
+    from harness.catalog import TASKS
+
+    task = TASKS.get("maniskill/PushCube")(TaskOptions())
+    frozen = gc.get_freeze_count()
+    assert frozen > 0
+    task.reset(100000)
+    gc.collect()
+    before = len(gc.get_objects())  # tracked and not frozen
+    for seed in range(100001, 100011):
+        task.reset(seed)
+    gc.collect()
+    assert gc.get_freeze_count() == frozen
+    assert len(gc.get_objects()) - before < 200  # one scene's cycles are ~220 objects: none kept
+    task.close()

@@ -64,6 +64,38 @@ def test_read_downsamples_to_49_frames_and_rebuilds_xyz(dataset):
     assert np.array_equal(downsample_indices(100, 49)[[0, -1]], [0, 99])
 
 
+def test_a_process_reads_a_demo_folder_once_read_only_until_it_changes(dataset, tmp_path):
+    """A suite's units share one read of a task's demos per process (shared_demo_chunks): the same
+    clips as demo_chunks, arrays no trainer can write, and read again once a file in it changes."""
+    import shutil
+
+    from tasks import chunks
+
+    _, root, _ = dataset
+    copy = tmp_path / "demos"
+    shutil.copytree(root, copy)
+    first = chunks.shared_demo_chunks(copy)
+    fresh = list(chunks.demo_chunks(copy))
+    assert len(first) == len(fresh) == 3
+    for a, b in zip(first, fresh):
+        assert a.keys() == b.keys()
+        for k, v in a.items():
+            assert np.array_equal(v, b[k]) if isinstance(v, np.ndarray) else v == b[k]
+    assert chunks.shared_demo_chunks(copy) is first
+    with pytest.raises(ValueError, match="read-only"):
+        first[0]["xyz"][0, 0, 0] = 0.0
+    stats = copy / "meta" / "stats.json"
+    stats.write_text(stats.read_text() + " ")
+    assert chunks.shared_demo_chunks(copy) is not first
+    held = chunks.READ_CACHE_BYTES
+    try:  # past the byte cap, what was read is handed back but not held
+        chunks.READ_CACHE_BYTES = 1
+        once = chunks.shared_demo_chunks(copy, frames=9)
+        assert chunks.shared_demo_chunks(copy, frames=9) is not once
+    finally:
+        chunks.READ_CACHE_BYTES = held
+
+
 def test_recorded_pointmaps_put_table_pixels_on_the_table_plane(dataset):
     """Shown as a point cloud, a recorded episode lines up with the scene: the pixels that the
     simulator labels as table (not robot, at table height, in the table's extent) lie on its plane."""

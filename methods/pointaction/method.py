@@ -161,7 +161,7 @@ class PointActionMethod(Method):
 
     # -- training --------------------------------------------------------------------------
     def fit(self, request) -> dict:
-        from tasks.chunks import demo_chunks
+        from tasks.chunks import shared_demo_chunks
 
         cfg, v = self.config, self.variant
         budget = BUDGETS[cfg.model]
@@ -170,10 +170,10 @@ class PointActionMethod(Method):
 
         def clips() -> list[dict]:
             # Read on first need only: most of a suite's units find every part they need already
-            # built (by another variant or worker), and reading 80 demos costs 10-20 s.
+            # built (by another variant or worker); a process reads a task's demos once (shared_demo_chunks).
             if not loaded:
                 t0 = time.perf_counter()
-                loaded.append(list(demo_chunks(request.demos, cfg.frames, cfg.stride)))
+                loaded.append(shared_demo_chunks(request.demos, cfg.frames, cfg.stride))
                 timings["load_demos_s"] = round(time.perf_counter() - t0, 2)
             return loaded[0]
 
@@ -205,7 +205,7 @@ class PointActionMethod(Method):
 
         dec_spec = {**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames, "stride": cfg.stride}
         part("decoder", dec_spec, lambda d: _train_decoder(
-            list(demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride))
+            shared_demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride)
             if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log))
         if v.source == "generated":
             wspec = {**budget["world"], "text_encoder": cfg.text_encoder}

@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from harness.api import ActionChunk, Observation, TaskSpec
-from tasks.sim_env import configure_rendering
+from tasks.sim_env import configure_rendering, freeze_loaded_objects
 
 
 
@@ -26,6 +26,7 @@ def _planning_env(env_id: str, robot_uid: str, control: str):
 
     import tasks.maniskill.custom_envs  # noqa: F401
 
+    freeze_loaded_objects()  # its rebuild on every reset collects garbage (tasks/sim_env.py)
     return gym.make(env_id, obs_mode="none", control_mode=control, sim_backend="cpu",
                     render_backend="cpu", robot_uids=robot_uid, max_episode_steps=100_000,
                     reconfiguration_freq=1)  # a plan depends on its seed alone (see tasks/maniskill/adapter.py)

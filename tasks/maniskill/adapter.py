@@ -11,7 +11,7 @@ from harness.api import CameraSpec, Observation, TaskSpec
 from tasks.base import StepResult, Task
 from tasks.pointmaps import depth_to_xyz
 from tasks.regimes import Appearance, ood_appearance
-from tasks.sim_env import configure_rendering, sapien_failure
+from tasks.sim_env import configure_rendering, freeze_loaded_objects, sapien_failure
 
 CAMERA = "base_camera"
 
@@ -57,6 +57,7 @@ class ManiSkillTask(Task):
         if self.options.render:
             kwargs["sensor_configs"] = dict(width=w, height=h)
         self._obs_mode = obs_mode
+        freeze_loaded_objects()  # each reset's rebuild collects garbage; this keeps that cheap
         try:
             self.env = gym.make(self.env_id, **kwargs)
         except Exception as e:  # SAPIEN raises RuntimeError for a missing Vulkan device
