@@ -85,6 +85,11 @@ BUDGETS = {
     # without -> with): Lift 0.0068 / 0.042 -> 0.0063 / 0.054, PushCube 0.0106 / 0.133 -> 0.0102 / 0.131,
     # PickCube 0.0126 / 0.238 -> 0.0105 / 0.218; persistence 0.0078 / 0.083, 0.0123 / 0.142, 0.0112 / 0.199.
     # 0.3 was worse on PushCube (0.0116) and Lift (0.0069), 0.1 about the same as 0.15.
+    # Shorter world-model training, to bring the run under an hour, costs the 4D scores (version 10's
+    # demos, 20 held-out seeds 100000-19, Chamfer-L1 / AbsRel; this budget PickCube 0.0112 / 0.249,
+    # PushCube 0.0108 / 0.143; persistence 0.0121 / 0.231 and 0.0126 / 0.148): 1000 + 1000 DiT steps
+    # PickCube 0.0115 / 0.239, PushCube 0.0110 / 0.156 (AbsRel past persistence's); the same with a
+    # 400-step codec PickCube 0.0117 / 0.242, PushCube 0.0112 / 0.146, Lift 0.0067 / 0.054 (0.0064 / 0.054).
     "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,

@@ -103,7 +103,10 @@ class WorldModelConfig:
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
     xyz_reference: str = "first"  # "change" coding from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
-    # behind it are put on one of the two (snap_to_background); 0: off.
+    # behind it are put on one of the two (snap_to_background); 0: off. It trades AbsRel for Chamfer-L1
+    # and no threshold wins both on PickCube (version 10's small model, held-out seeds 100500-19,
+    # Chamfer-L1 / AbsRel; persistence 0.0112 / 0.199): 0.3 0.0106 / 0.221, 0.5 0.0109 / 0.214,
+    # 0.8 0.0112 / 0.206, 0.95 0.0114 / 0.203, off 0.0143 / 0.220. (8 or 16 sampling steps: the same.)
     background_snap: float = 0.0
     # Later frames' points are their first frame's where the generated RGB has not changed from frame 0
     # (every channel within this fraction of full scale); 0: off (still_colour_snap).
