@@ -34,8 +34,8 @@ def freeze_loaded_objects() -> None:
     `gc.collect()`, which walks all ~330k objects a worker holds to free the ~220 that the old scene
     left in reference cycles: 0.25 s of a 0.34 s PickCube reset. After the freeze it walks only what
     came since: 0.10 s a reset, the same objects freed, memory flat over 200 resets. What is frozen
-    and dies later in a cycle is never freed; made once, before any scene, that is nothing of the
-    simulator's."""
+    and dies later in a cycle is never freed: no ManiSkill scene (none exists yet), at most what the
+    process held then, once (say a robosuite env built earlier and closed later)."""
     global _FROZEN
     if not _FROZEN:
         gc.collect()  # what is garbage now is freed, not frozen
