@@ -120,10 +120,10 @@ def demo_chunks(root: Path, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_
                "intrinsics": ep["intrinsics"][0], "cam2world": ep["cam2world"][0]}
 
 
-# Demo chunks this process has read, oldest first. A suite trains several parts on one task's demos
-# (a decoder per variant, the world model, the segmenter, the depth net), one unit at a time per
-# worker, tasks interleaved; decoding 80 demos' videos costs 10-20 s each time. The cap (bytes of
-# arrays held) keeps a paper-size dataset from being held: past it, the oldest entries go.
+# Demo chunks this process has read, with their arrays' bytes, oldest first. A suite trains several
+# parts on one task's demos (a decoder per variant, the world model, the segmenter, the depth net),
+# one unit at a time per worker, tasks interleaved; decoding 80 demos' videos costs 10-20 s each time.
+# The cap (bytes of arrays held) keeps a paper-size dataset from being held: past it, the oldest go.
 _READ: OrderedDict = OrderedDict()
 READ_CACHE_BYTES = 2 << 30
 
@@ -145,15 +145,16 @@ def shared_demo_chunks(root: Path, frames: int = PAPER_FRAMES, stride: int = STE
     key = (str(root), frames, stride, _fingerprint(root))
     if key in _READ:
         _READ.move_to_end(key)
-        return _READ[key]
+        return _READ[key][0]
     clips = list(demo_chunks(root, frames, stride))
     for clip in clips:
         for v in clip.values():
             if isinstance(v, np.ndarray):
                 v.flags.writeable = False
-    _READ[key] = clips
-    while len(_READ) > 1 and sum(_nbytes(c) for cs in _READ.values() for c in cs) > READ_CACHE_BYTES:
+    size = sum(_nbytes(c) for c in clips)
+    if size > READ_CACHE_BYTES:
+        return clips  # too big to hold: the caller has it, the next caller reads again
+    _READ[key] = (clips, size)
+    while sum(n for _, n in _READ.values()) > READ_CACHE_BYTES:
         _READ.popitem(last=False)
-    if sum(_nbytes(c) for c in clips) > READ_CACHE_BYTES:
-        _READ.pop(key)  # too big to hold: the caller has it, the next caller reads again
     return clips

@@ -52,7 +52,8 @@ class ManiSkillTask(Task):
                       max_episode_steps=10 * self.horizon,
                       # Every reset rebuilds the scene: PhysX keeps state across resets of one scene, so
                       # a seed's episode depended on the episodes run before it in the same process
-                      # (PushCube 100002 after 100007: joints 6 mm off from step 44). ~0.16 s a reset.
+                      # (PushCube 100002 after 100007: joints 6 mm off from step 44). ~0.1 s a reset
+                      # (freeze_loaded_objects keeps its garbage collection short).
                       reconfiguration_freq=1)
         if self.options.render:
             kwargs["sensor_configs"] = dict(width=w, height=h)
