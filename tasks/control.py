@@ -36,14 +36,20 @@ class ManiSkillEE:
     """ee_pose <-> pd_joint_pos for a ManiSkill Panda."""
 
     def __init__(self, task) -> None:
-        u = task.env.unwrapped
-        self.robot = u.agent.robot
+        self.env = task.env.unwrapped
         art = self.robot._objs[0]
+        # Kinematics only (the same robot description in every scene), so one model serves them all.
         self.model = art.create_pinocchio_model()
         names = [link.name for link in art.links]
         self.tcp = next(i for i, n in enumerate(names) if n.endswith("hand_tcp"))
         self.arm = 7
         self.mask = np.array([1] * self.arm + [0] * (art.dof - self.arm), dtype=np.int32)  # IK moves the arm only
+
+    @property
+    def robot(self):
+        # Read at each call: every reset builds a new scene with a new robot, and IK must start from
+        # the joints of the robot being driven, not from where an earlier scene's robot was left.
+        return self.env.agent.robot
 
     def _base(self):
         import sapien

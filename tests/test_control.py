@@ -71,6 +71,27 @@ def test_an_expert_run_depends_on_its_seed_alone():
     np.testing.assert_array_equal(states(used, 100002), fresh)
 
 
+def test_the_ee_converter_solves_from_the_robot_of_the_current_scene():
+    """ee_pose -> joint targets by IK from the robot's current joints. Each ManiSkill reset builds a
+    new scene and robot; a converter that kept the robot it was made with (a worker makes one per
+    task, at its first episode) started every later episode's IK from where that first episode's
+    robot was left, so joint targets, and episode lengths, depended on what the worker ran first."""
+    from harness.catalog import TASKS
+    from tasks.control import ee_converter
+
+    task = TASKS.get("maniskill/PushCube")(TaskOptions())
+    task.reset(100007)
+    conv = ee_converter(task)
+    rest = task.env.unwrapped.agent.robot.get_qpos()[0].numpy()[:7]
+    for _ in range(20):  # leave this scene's robot far from any reset pose
+        task.step(np.r_[rest + 0.6, 1.0].astype(np.float32), observe=False)
+    obs = task.reset(100002)
+    live = task.env.unwrapped.agent.robot.get_qpos()[0].numpy()
+    target = conv.from_native(np.r_[live[:7], 1.0], obs) + np.r_[0.03, -0.02, 0.02, 0, 0, 0, 0]
+    np.testing.assert_array_equal(conv.native(target, obs), ee_converter(task).native(target, obs))
+    task.close()
+
+
 def test_scene_rebuilds_free_the_old_scene_past_the_frozen_heap():
     """ManiSkill rebuilds its scene on every reset and runs a full collection for what the old one
     left in cycles; the objects loaded before the first env are frozen once (sim_env), so that

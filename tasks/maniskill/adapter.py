@@ -32,8 +32,9 @@ class ManiSkillTask(Task):
     control = "pd_joint_pos"
     # ManiSkill's motion-planning solution to use (its env id); defaults to env_id.
     solution: ClassVar[str | None] = None
-    # 2: every reset rebuilds the scene, so an episode depends on its seed alone (reconfiguration_freq)
-    version: ClassVar[int] = 2
+    # 2: every reset rebuilds the scene, so an episode depends on its seed alone (reconfiguration_freq);
+    # 3: ee_pose actions are solved from the current scene's robot (tasks.control.ManiSkillEE)
+    version: ClassVar[int] = 3
 
     def _build(self) -> None:
         configure_rendering()

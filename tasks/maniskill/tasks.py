@@ -15,8 +15,8 @@ class PickCube(ManiSkillTask):
     horizon = 100
     expert = MP
     # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors); 3: every reset
-    # rebuilds the scene (ManiSkillTask.version)
-    version = 3
+    # rebuilds the scene; 4: ee_pose actions solved from the current scene's robot (ManiSkillTask.version)
+    version = 4
 
 
 class StackCube(ManiSkillTask):
@@ -77,8 +77,8 @@ class PlaceCubeOnTable(ManiSkillTask):
     horizon = 100
     expert = MP
     # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors); 3: every reset
-    # rebuilds the scene (ManiSkillTask.version)
-    version = 3
+    # rebuilds the scene; 4: ee_pose actions solved from the current scene's robot (ManiSkillTask.version)
+    version = 4
 
 
 class StackCubeSwap(ManiSkillTask):
