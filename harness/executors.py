@@ -68,8 +68,28 @@ def one_thread() -> None:
         pass
 
 
+def die_with_parent() -> None:
+    """A pool worker ends when the process that started it does (Linux: PR_SET_PDEATHSIG). Why: a run
+    stopped with SIGTERM or SIGKILL closes no pool, and its workers went on training and writing
+    parts into the cache, beside the next run's. Elsewhere a no-op."""
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    parent = mp.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # it ended before the call above
+        os._exit(1)
+
+
 def init_worker() -> None:
     global _WORKER_STATE
+    die_with_parent()
     one_thread()
     from harness.episode import WorkerState
 

@@ -274,7 +274,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from harness.executors import Outcome, init_worker, run_in_worker
+    from harness.executors import Outcome, die_with_parent, init_worker, run_in_worker
     from harness.training import PartBusy, train_group_in_worker
 
     training = {(t.config_hash, t.task) for g in groups for t in g}
@@ -283,7 +283,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     log(f"training {len(training)} units of {len(groups)} tasks on {n_train} worker "
         f"processes; each unit's episodes are evaluated as soon as it has trained")
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(n_train, mp_context=ctx) as tpool, \
+    with ProcessPoolExecutor(n_train, mp_context=ctx, initializer=die_with_parent) as tpool, \
             ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=init_worker) as epool:
         futures: dict = {}
 

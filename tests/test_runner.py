@@ -158,3 +158,59 @@ def test_training_jobs_take_tasks_in_turn():
 
     assert round_robin([["a1", "a2", "a3"], ["b1"], ["c1", "c2"]]) == [["a1"], ["b1"], ["c1"], ["a2"], ["c2"], ["a3"]]
     assert round_robin([]) == []
+
+
+PARENT = """
+import sys, time
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
+from harness.executors import die_with_parent
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
+                               initializer=die_with_parent if sys.argv[1] == "1" else None)
+    import os
+    print(pool.submit(os.getpid).result(), flush=True)
+    pool.submit(time.sleep, 60)
+    time.sleep(60)
+"""
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state not in ("Z", "X")  # a zombie has ended; no one may reap it in a container
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize("guarded", [True, False])
+def test_pool_workers_end_with_the_process_that_started_them(tmp_path, guarded):
+    """A run killed with SIGKILL (or SIGTERM) closes no pool; its workers went on training beside the
+    next run. With die_with_parent (both of the runner's pools) a busy worker ends with its parent."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    script = tmp_path / "parent.py"
+    script.write_text(PARENT)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    parent = subprocess.Popen([sys.executable, str(script), "1" if guarded else "0"], stdout=subprocess.PIPE,
+                              text=True, env=env)
+    worker = int(parent.stdout.readline())
+    time.sleep(0.5)  # the worker is asleep in its 60 s job
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 10
+    while _alive(worker) and time.time() < deadline:
+        time.sleep(0.2)
+    ended = not _alive(worker)
+    if not ended:
+        os.kill(worker, signal.SIGKILL)
+    assert ended == guarded

@@ -128,6 +128,8 @@ class WorldModelConfig:
     # last step, as the decoder trains). `single_history`: VideoModelConfig.p_single_history, for both
     # stages. Neither helped the small PickCube model (20 held-out seeds, Chamfer-L1; the same recipe
     # retrained scores 0.0123-0.0131, persistence 0.0121): cosine 0.0140, single_history 0.5 0.0132.
+    # Nor did sampling from an exponential moving average of the stages' weights (decay ramped to 0.994
+    # by step 1600; seeds 100500-19, Chamfer-L1 / AbsRel 0.0108 / 0.218, the last weights' 0.0106 / 0.221).
     lr_schedule: str = "constant"
     single_history: float = 0.0
     cfg_scale: float = 2.5
