@@ -161,7 +161,7 @@ def test_training_jobs_take_tasks_in_turn():
 
 
 PARENT = """
-import sys, time
+import os, sys, time
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor
 from harness.executors import die_with_parent
@@ -169,7 +169,6 @@ from harness.executors import die_with_parent
 if __name__ == "__main__":
     pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
                                initializer=die_with_parent if sys.argv[1] == "1" else None)
-    import os
     print(pool.submit(os.getpid).result(), flush=True)
     pool.submit(time.sleep, 60)
     time.sleep(60)
