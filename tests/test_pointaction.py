@@ -195,6 +195,47 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
         WorldModelConfig(xyz_coding="depth")
 
 
+def test_log_depth_world_model_codes_every_depth_to_the_same_relative_precision(tmp_path):
+    """xyz_coding 'log-depth': later frames as the log ratio of each pixel's depth to the reference's
+    (here the demos' median scene), linear in [-1, 1]: an arm coming 10x nearer in front of a far floor is
+    coded as far from the ends as a small move, decoded on the rays, and a reload generates the same bits."""
+    from harness.api import CameraSpec
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
+    from tasks.pointmaps import depth_to_xyz
+
+    rng = np.random.default_rng(4)
+    c2w = np.eye(4)
+    c2w[:3, 3] = [0.0, 0.1, 1.2]
+    cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), c2w)
+    scene = rng.uniform(8, 12, (32, 32)).astype(np.float32)  # a far floor
+    depth = np.repeat(np.repeat(scene[None, None], 9, 1), 3, 0)
+    depth[0, 5:, 4:10, 4:10] = scene[4:10, 4:10] / 10  # clip 0: something comes 10x nearer
+    depth[1, 5:, 20:26, 20:26] *= 0.9  # clip 1: a small move
+    xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
+    rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
+    fit = dict(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8)
+    wm = PointWorldModel(WorldModelConfig.preset("tiny", xyz_coding="log-depth", xyz_reference="scene", **fit))
+    with pytest.raises(ValueError, match="cam2world"):
+        wm.fit(rgb, xyz, ["pick the cube"] * 3)
+    torch.manual_seed(0)
+    wm.fit(rgb, xyz, ["pick the cube"] * 3, cam2world=np.stack([c2w] * 3))
+    assert np.allclose(wm.origin, c2w[:3, 3]) and wm.motion_scale == pytest.approx(np.log(10), rel=0.01)
+    code = wm._coded(rgb, xyz)[1][:, :, 1:].numpy()  # (N, 3, T - 1, H, W)
+    assert np.allclose(code[0, :, 4:, 4:10, 4:10], -1.0, atol=1e-3)  # log(1 / 10) / log(10)
+    assert np.allclose(code[1, :, 4:, 20:26, 20:26], np.log(0.9) / np.log(10), atol=1e-4)
+    assert np.abs(code[2]).max() < 1e-5  # nothing moved: zero everywhere
+    _, x = wm.generate(rgb[0, 0], xyz[0, 0], "pick the cube", 9, seed=0, camera=cam)
+    origin, rays = camera_rays(cam, (32, 32))
+    assert np.abs(np.cross(x[1:] - origin, rays)).max() < 1e-3 and np.array_equal(x[0], xyz[0, 0])
+    with pytest.raises(ValueError, match="camera="):
+        wm.generate(rgb[0, 0], xyz[0, 0], "pick the cube", 9, seed=0)
+    wm.save(tmp_path / "wm")
+    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "pick the cube", 9, seed=0,
+                                                              camera=cam)
+    assert np.array_equal(x, again)
+    WorldModelConfig(xyz_coding="log-depth", xyz_reference="first")  # measured from the clip's own frame 0
+
+
 def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_moved(tmp_path):
     """xyz_reference 'scene': later frames are coded as changes from the demos' median first frame, so
     a clip whose object leaves for the bare scene codes zero there (first-frame coding codes the move)."""
@@ -340,6 +381,28 @@ def test_still_colour_snap_keeps_the_first_frames_points_where_the_colour_did_no
     assert np.array_equal(still_colour_snap(later, first, rgb, 0.0), later)  # 0: nothing counts as still
     with pytest.raises(ValueError, match="colour_snap"):
         WorldModelConfig(colour_snap=1.0)
+
+
+def test_still_colour_snap_can_leave_pixels_whose_generated_depth_moved_far():
+    """max_log_depth: a pixel of unchanged colour keeps its generated point where that point's depth is
+    beyond the log ratio from the first frame's (an arm of the floor's colour that came in front of it)."""
+    from methods.pointaction.world_model import WorldModelConfig, still_colour_snap
+
+    origin = np.zeros(3)
+    first = np.zeros((1, 1, 1, 3, 3), np.float32)
+    first[..., 2] = 10.0  # three pixels of a floor 10 m along +z
+    later = first.copy()
+    later[0, 0, 0, 0, 2] = 10.5  # a small depth change: noise on the floor, snapped back
+    later[0, 0, 0, 1, 2] = 0.5  # 20x nearer: the arm, kept
+    later[0, 0, 0, 2, 2] = 9.0
+    rgb = np.full((1, 2, 1, 3, 3), 90, np.uint8)  # no colour changes at all
+    out = still_colour_snap(later, first, rgb, 0.1, origin, max_log_depth=0.2)
+    assert out[0, 0, 0, 1, 2] == pytest.approx(0.5) and np.allclose(out[0, 0, 0, [0, 2], 2], 10.0)
+    assert np.allclose(still_colour_snap(later, first, rgb, 0.1)[..., 2], 10.0)  # colour alone: all back
+    with pytest.raises(ValueError, match="origin"):
+        still_colour_snap(later, first, rgb, 0.1, max_log_depth=0.2)
+    with pytest.raises(ValueError, match="colour_snap_depth"):
+        WorldModelConfig(colour_snap_depth=-1.0)
 
 
 def test_world_model_dit_size_can_differ_from_the_codecs():

@@ -90,11 +90,16 @@ BUDGETS = {
     # PushCube 0.0108 / 0.143; persistence 0.0121 / 0.231 and 0.0126 / 0.148): 1000 + 1000 DiT steps
     # PickCube 0.0115 / 0.239, PushCube 0.0110 / 0.156 (AbsRel past persistence's); the same with a
     # 400-step codec PickCube 0.0117 / 0.242, PushCube 0.0112 / 0.146, Lift 0.0067 / 0.054 (0.0064 / 0.054).
+    # Later XYZ frames coded as log depth ratios to the median scene (xyz_coding "log-depth", version 11)
+    # rather than companded per-axis changes: held-out seeds 100500-19, the same demos and recipe,
+    # Chamfer-L1 / AbsRel, changes -> log depth: Lift 0.0063 / 0.054 -> 0.0056 / 0.053, PushCube
+    # 0.0104 / 0.144 -> 0.0106 / 0.127, PickCube 0.0106 / 0.221 -> 0.0106 / 0.215; persistence 0.0078 /
+    # 0.083, 0.0123 / 0.142, 0.0112 / 0.199. PickCube's codec round trip 0.0082 / 0.153 -> 0.0075 / 0.146.
     "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
                              codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
-                             background_snap=0.3, colour_snap=0.15,
+                             background_snap=0.3, colour_snap=0.15, xyz_coding="log-depth",
                              xyz_reference="scene", latent_stats="position", dit_prediction="sample",
                              dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
                   segmenter=dict(preset="small", steps=200), depth=dict(preset="small", steps=200)),
@@ -145,8 +150,9 @@ class PointActionMethod(Method):
     # 8: the small codec trains in bfloat16 (PickCube, 600 steps: final L1 0.0207 vs 0.0206 in float32,
     # 302 s vs 579 s) and skips frame 0's padding copies inside the network; 9: the world model's weights
     # are made after seeding (their init had depended on what the worker drew before), fused AdamW for
-    # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15.
-    version = 10
+    # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15;
+    # 11: the small world model codes later XYZ frames as log depth ratios to the scene (xyz_coding "log-depth").
+    version = 11
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)

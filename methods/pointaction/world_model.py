@@ -59,7 +59,13 @@ WM_PRESETS = {
 # camera ray to frame 0's, so a generated point is on its ray by construction and an uncertain pixel
 # blends depths geometrically (an arm that may or may not arrive in front of a floor 10 m away is
 # predicted in between on a log scale, not 10 cm in front of the floor), which is what AbsRel scores.
-XYZ_CODINGS = ("change", "ray-depth")
+# "log-depth" codes the log ratio of each pixel's depth to its reference's (`xyz_reference`: the clip's
+# frame 0 or the demos' median scene) linearly, not companded. Why: the companders spend their precision
+# on small changes, and where the arm stands in front of the floor 10 m behind it the change is the
+# largest there is; there a code error of 0.01 is about a metre (change) or a third of the depth
+# (ray-depth), and AbsRel charges it relative to the arm's 0.5 m. Linear in log depth, the same code
+# error is the same fraction of every depth.
+XYZ_CODINGS = ("change", "ray-depth", "log-depth")
 
 # What "change" coding measures later XYZ frames from: "first", the clip's own first frame (what does
 # not move costs nothing); "scene", the demos' per-pixel median first frame from their fixed camera, so
@@ -100,7 +106,7 @@ class WorldModelConfig:
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
     codec_train_dtype: str = "float32"  # its convolutions' precision in training (LightCodecConfig.train_dtype)
-    xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" (log depth along rays)
+    xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" | "log-depth" (XYZ_CODINGS)
     xyz_reference: str = "first"  # "change" coding from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off. It trades AbsRel for Chamfer-L1
@@ -111,6 +117,11 @@ class WorldModelConfig:
     # Later frames' points are their first frame's where the generated RGB has not changed from frame 0
     # (every channel within this fraction of full scale); 0: off (still_colour_snap).
     colour_snap: float = 0.0
+    # ... and only where the generated depth is within this log ratio of the first frame's (0: no such
+    # condition; still_colour_snap's max_log_depth). Off in the small budget: it lifts the log-depth codec's
+    # own round trip (PickCube, seeds 100500-09, Chamfer-L1 / AbsRel 0.0075 / 0.146 -> 0.0059 / 0.071 at
+    # 1.0) but not the generated clips (seeds 100500-19, 0.0106 / 0.215 -> 0.0112 / 0.222).
+    colour_snap_depth: float = 0.0
     # The DiT's size preset where it differs from `model`'s ("": the same). PickCube, 20 held-out seeds,
     # Chamfer-L1 / AbsRel: the small DiT at 200 + 200 steps 0.0147 / 0.233, the tiny one at 1600 + 1600
     # (about the same CPU time) 0.0149 / 0.231; persistence 0.0121 / 0.231.
@@ -142,8 +153,9 @@ class WorldModelConfig:
             raise ValueError(f"world model xyz_coding {self.xyz_coding!r}: choose one of {list(XYZ_CODINGS)}")
         if self.xyz_reference not in XYZ_REFERENCES:
             raise ValueError(f"world model xyz_reference {self.xyz_reference!r}: choose one of {list(XYZ_REFERENCES)}")
-        if self.xyz_reference == "scene" and self.xyz_coding != "change":
-            raise ValueError(f"world model xyz_reference 'scene' needs xyz_coding 'change', not {self.xyz_coding!r}")
+        if self.xyz_reference == "scene" and self.xyz_coding == "ray-depth":
+            raise ValueError("world model xyz_reference 'scene' needs xyz_coding 'change' or 'log-depth', "
+                             "not 'ray-depth'")
         if self.dit_prediction not in PREDICTIONS:
             raise ValueError(f"world model dit_prediction {self.dit_prediction!r}: choose one of {list(PREDICTIONS)}")
         if self.latent_stats not in LATENT_STATS:
@@ -160,6 +172,8 @@ class WorldModelConfig:
         if not 0 <= self.colour_snap < 1:
             raise ValueError(f"world model colour_snap {self.colour_snap}: a fraction of the RGB range in [0, 1) "
                              "(0: off)")
+        if self.colour_snap_depth < 0:
+            raise ValueError(f"world model colour_snap_depth {self.colour_snap_depth}: a log depth ratio >= 0 (0: off)")
         if not 0 <= self.background_snap < 1:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
@@ -305,7 +319,8 @@ def snap_to_background(later: np.ndarray, first: np.ndarray, origin: np.ndarray,
     return (origin + depth[..., None] * rays).astype(np.float32)
 
 
-def still_colour_snap(later: np.ndarray, first: np.ndarray, rgb: np.ndarray, threshold: float) -> np.ndarray:
+def still_colour_snap(later: np.ndarray, first: np.ndarray, rgb: np.ndarray, threshold: float,
+                      origin: np.ndarray | None = None, max_log_depth: float = 0.0) -> np.ndarray:
     """Generated points (N, T-1, H, W, 3) -> the same, with the first frame's point `first` (N, 1, H, W, 3)
     wherever the generated colour of that pixel (rgb (N, T, H, W, 3) uint8, frame 0 the given one) is
     within `threshold` of full scale of frame 0's on every channel.
@@ -314,10 +329,19 @@ def still_colour_snap(later: np.ndarray, first: np.ndarray, rgb: np.ndarray, thr
     small model, 8 held-out clips: 2.1 cm mean on unmoved pixels, its codec's round trip 1.0 cm). A moving
     surface of one colour is the exception it gets wrong, so AbsRel can lose while Chamfer-L1 gains
     (version 9's small models, held-out seeds 100500-19, threshold 0.15: Chamfer-L1 better on all three
-    tasks, AbsRel on Lift 0.042 -> 0.054, on PickCube 0.238 -> 0.218; method.py's BUDGETS has the rest)."""
+    tasks, AbsRel on Lift 0.042 -> 0.054, on PickCube 0.238 -> 0.218; method.py's BUDGETS has the rest).
+    With `max_log_depth` > 0 (and the camera centre `origin`) a pixel is also left as generated where its
+    generated depth is more than that log ratio from the first frame's: PickCube's grey arm rises in front
+    of the far floor, grey too at 64 x 64, and the colour alone would put the floor 10 m behind back."""
     diff = np.abs(rgb[:, 1:].astype(np.int16) - rgb[:, :1].astype(np.int16)).max(-1)
-    still = (diff < threshold * 255)[..., None]
-    return np.where(still, first, later).astype(np.float32)
+    still = diff < threshold * 255
+    if max_log_depth > 0:
+        if origin is None:
+            raise ValueError("still_colour_snap with max_log_depth needs the camera centre: pass origin=")
+        d0 = np.maximum(np.linalg.norm(first - origin, axis=-1), 1e-3)
+        d = np.maximum(np.linalg.norm(later - origin, axis=-1), 1e-3)
+        still &= np.abs(np.log(d / d0)) < max_log_depth
+    return np.where(still[..., None], first, later).astype(np.float32)
 
 
 class PointWorldModel:
@@ -381,10 +405,22 @@ class PointWorldModel:
             # One channel of information; repeated on the codec's three (its XYZ path is 3-channel for the
             # absolute first frame and the Wan VAE), and the three decoded copies are averaged.
             change = np.repeat(compand(log_depth_ratio(xyz, self.origin), self.motion_scale)[..., None], 3, -1)
+        elif self.cfg.xyz_coding == "log-depth":
+            ratio = self._log_depth_to_reference(xyz[:, 1:], xyz[:, :1])
+            change = np.repeat(np.clip(ratio / self.motion_scale, -1.0, 1.0)[..., None], 3, -1).astype(np.float32)
         else:
             change = compand(np.nan_to_num(xyz[:, 1:] - self._reference(xyz[:, :1]), nan=0.0), self.motion_scale)
         xyz_c = torch.cat([_video(self._norm_xyz(xyz[:, :1])), _video(change)], dim=2)
         return rgb_c, xyz_c
+
+    def _log_depth_to_reference(self, later: np.ndarray, first: np.ndarray) -> np.ndarray:
+        """log(depth / reference depth) along each pixel's ray from the fixed camera centre, (N, T, H, W);
+        0 where either has no depth return."""
+        ref = np.linalg.norm(np.asarray(self._reference(first), np.float64) - self.origin, axis=-1)
+        d = np.linalg.norm(np.asarray(later, np.float64) - self.origin, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.log(d / ref)
+        return np.where(np.isfinite(ratio), ratio, 0.0).astype(np.float32)
 
     @torch.no_grad()
     def encode(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -418,6 +454,13 @@ class PointWorldModel:
             depth0 = np.linalg.norm(first - origin, axis=-1, keepdims=True)
             depth = depth0 * np.exp(expand(change.mean(-1, keepdims=True), self.motion_scale))
             later = (origin + depth * rays).astype(np.float32)
+        elif self.cfg.xyz_coding == "log-depth":
+            if camera is None:
+                raise ValueError("world model with xyz_coding 'log-depth' decodes along the camera's rays: "
+                                 "pass camera= (the observation's CameraSpec)")
+            ref = np.linalg.norm(self._reference(first) - origin, axis=-1, keepdims=True)
+            depth = ref * np.exp(self.motion_scale * change.mean(-1, keepdims=True))
+            later = (origin + depth * rays).astype(np.float32)
         else:
             later = self._reference(first) + expand(change, self.motion_scale)
             if camera is not None:
@@ -425,7 +468,9 @@ class PointWorldModel:
         if camera is not None and self._snaps(camera, shape):
             later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
         if self.cfg.colour_snap > 0:
-            later = still_colour_snap(later, first, rgb, self.cfg.colour_snap)
+            if self.cfg.colour_snap_depth > 0 and camera is None:
+                raise ValueError("world model colour_snap_depth compares depths along the camera's rays: pass camera=")
+            later = still_colour_snap(later, first, rgb, self.cfg.colour_snap, origin, self.cfg.colour_snap_depth)
         return rgb, np.concatenate([first, later], axis=1).astype(np.float32)
 
     def _snaps(self, camera, shape: tuple[int, int]) -> bool:
@@ -460,6 +505,12 @@ class PointWorldModel:
                 raise ValueError("world model xyz_coding 'ray-depth': fit needs cam2world= (the clips' camera poses)")
             self.origin = fixed_camera_origin(cam2world)
             self.motion_scale = moving_scale(log_depth_ratio(xyz, self.origin))
+        elif cfg.xyz_coding == "log-depth":
+            if cam2world is None:
+                raise ValueError("world model xyz_coding 'log-depth': fit needs cam2world= (the clips' camera poses)")
+            self.origin = fixed_camera_origin(cam2world, "xyz_coding 'log-depth'")
+            self.scene = self._median_scene(xyz, cam2world) if cfg.xyz_reference == "scene" else None
+            self.motion_scale = moving_scale(self._log_depth_to_reference(xyz[:, 1:], xyz[:, :1]))
         else:
             self.scene = None
             if cfg.xyz_reference == "scene":
