@@ -107,7 +107,7 @@ class WorldModelConfig:
     codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
     codec_train_dtype: str = "float32"  # its convolutions' precision in training (LightCodecConfig.train_dtype)
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" | "log-depth" (XYZ_CODINGS)
-    xyz_reference: str = "first"  # "change" coding from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
+    xyz_reference: str = "first"  # "change" / "log-depth" from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
     # behind it are put on one of the two (snap_to_background); 0: off. It trades AbsRel for Chamfer-L1
     # and no threshold wins both on PickCube (version 10's small model, held-out seeds 100500-19,
