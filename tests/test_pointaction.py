@@ -16,6 +16,14 @@ from methods.pointaction.method import VARIANTS, PointActionConfig
 from tasks.chunks import chunk_indices
 
 
+def _reloaded_generation(wm, tmp_path, rgb0, xyz0, instruction: str, cam) -> np.ndarray:
+    """Save `wm`, load it back and generate 9 frames of XYZ from seed 0 (to compare bit for bit)."""
+    from methods.pointaction.world_model import PointWorldModel
+
+    wm.save(tmp_path / "wm")
+    return PointWorldModel.load(tmp_path / "wm").generate(rgb0, xyz0, instruction, 9, seed=0, camera=cam)[1]
+
+
 def test_config_names_bad_values():
     with pytest.raises(ValueError, match="did you mean 'xyz-robot'"):
         PointActionConfig(variant="xyz-robo")
@@ -146,9 +154,7 @@ def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_
     origin, rays = camera_rays(cam, (32, 32))
     off = np.cross(x[1:] - origin, rays)  # distance from each pixel's ray
     assert np.abs(off).max() < 1e-4 and np.array_equal(x[0], xyz[0, 0])
-    wm.save(tmp_path / "wm")
-    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0,
-                                                              camera=cam)
+    again = _reloaded_generation(wm, tmp_path, rgb[0, 0], xyz[0, 0], "lift the cube", cam)
     assert np.array_equal(x, again)
 
 
@@ -187,9 +193,7 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
     assert np.abs(np.cross(x[1:] - origin, rays)).max() < 1e-4 and np.array_equal(x[0], xyz[0, 0])
     with pytest.raises(ValueError, match="camera="):
         wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0)
-    wm.save(tmp_path / "wm")
-    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0,
-                                                              camera=cam)
+    again = _reloaded_generation(wm, tmp_path, rgb[0, 0], xyz[0, 0], "lift the cube", cam)
     assert np.array_equal(x, again)
     with pytest.raises(ValueError, match="xyz_coding"):
         WorldModelConfig(xyz_coding="depth")
@@ -229,9 +233,7 @@ def test_log_depth_world_model_codes_every_depth_to_the_same_relative_precision(
     assert np.abs(np.cross(x[1:] - origin, rays)).max() < 1e-3 and np.array_equal(x[0], xyz[0, 0])
     with pytest.raises(ValueError, match="camera="):
         wm.generate(rgb[0, 0], xyz[0, 0], "pick the cube", 9, seed=0)
-    wm.save(tmp_path / "wm")
-    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "pick the cube", 9, seed=0,
-                                                              camera=cam)
+    again = _reloaded_generation(wm, tmp_path, rgb[0, 0], xyz[0, 0], "pick the cube", cam)
     assert np.array_equal(x, again)
     WorldModelConfig(xyz_coding="log-depth", xyz_reference="first")  # measured from the clip's own frame 0
 
@@ -275,9 +277,7 @@ def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_mo
     assert first._coded(rgb, xyz)[1][:, :, 1:].abs().max() > 0.5
     _, x = wm.generate(rgb[0, 0], xyz[0, 0], "push the cube", 9, seed=0, camera=cam)
     assert np.array_equal(x[0], xyz[0, 0]) and np.isfinite(x).all()
-    wm.save(tmp_path / "wm")
-    _, again = PointWorldModel.load(tmp_path / "wm").generate(rgb[0, 0], xyz[0, 0], "push the cube", 9, seed=0,
-                                                              camera=cam)
+    again = _reloaded_generation(wm, tmp_path, rgb[0, 0], xyz[0, 0], "push the cube", cam)
     assert np.array_equal(x, again) and PointWorldModel.load(tmp_path / "wm").dit.cfg.prediction == "sample"
     with pytest.raises(ValueError, match="xyz_reference 'scene'"):
         wm.generate(rgb[0, 0, :16, :16], xyz[0, 0, :16, :16], "push the cube", 9, seed=0)

@@ -251,8 +251,13 @@ def log_depth_ratio(xyz: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(N, T, H, W, 3) world points -> (N, T-1, H, W) log(depth_t / depth_0) of each pixel along its ray
     from the camera centre `origin`; 0 where either frame has no depth return."""
     d = np.linalg.norm(np.asarray(xyz, np.float64) - np.asarray(origin, np.float64), axis=-1)
+    return safe_log_ratio(d[:, 1:], d[:, :1])
+
+
+def safe_log_ratio(depth: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """log(depth / reference) as float32, 0 where either has no depth return (NaN, 0)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.log(d[:, 1:] / d[:, :1])
+        ratio = np.log(depth / reference)
     return np.where(np.isfinite(ratio), ratio, 0.0).astype(np.float32)
 
 
@@ -417,10 +422,7 @@ class PointWorldModel:
         """log(depth / reference depth) along each pixel's ray from the fixed camera centre, (N, T, H, W);
         0 where either has no depth return."""
         ref = np.linalg.norm(np.asarray(self._reference(first), np.float64) - self.origin, axis=-1)
-        d = np.linalg.norm(np.asarray(later, np.float64) - self.origin, axis=-1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.log(d / ref)
-        return np.where(np.isfinite(ratio), ratio, 0.0).astype(np.float32)
+        return safe_log_ratio(np.linalg.norm(np.asarray(later, np.float64) - self.origin, axis=-1), ref)
 
     @torch.no_grad()
     def encode(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
