@@ -186,3 +186,22 @@ def test_dataset_from_recorded_demos(tmp_path):
     assert np.allclose(data["actions"][:, -1], data["actions"][:, -2])
     # ground-truth robot points: mostly the arm above the table (the rest is its pedestal)
     assert (data["robot"][..., 2] > 0.8).mean() > 0.5 and np.isfinite(data["robot"]).all()
+
+
+def test_bfloat16_training_lowers_the_loss_and_leaves_float32_weights():
+    """train_dtype "bfloat16": the same steps with bfloat16 products; weights stay float32, the
+    forwards are plain again afterwards, and the run differs from float32's only by rounding."""
+    cfg, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12))
+    data = {k: v[:, :12] if v.ndim > 2 else v for k, v in data.items()}
+    runs = {}
+    for dtype in ("float32", "bfloat16"):
+        torch.manual_seed(0)
+        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, train_dtype=dtype))
+        runs[dtype] = (model, train_decoder(model, data, steps=80, batch=8))
+    model, losses = runs["bfloat16"]
+    assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:10])
+    assert losses != runs["float32"][1] and abs(np.mean(losses) - np.mean(runs["float32"][1])) < 0.1
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    assert all("forward" not in m.__dict__ for m in model.modules())
+    with pytest.raises(ValueError, match="train_dtype 'float16'"):
+        DecoderConfig(train_dtype="float16")

@@ -23,6 +23,7 @@ from torch import nn
 
 from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
 from methods.common.dit import AdaLNBlock, FinalLayer, timestep_embedding
+from methods.common.low_precision import bf16_matmuls
 from methods.common.point_encoder import PointNetEncoder
 
 # Sizes by profile; `paper` is the paper's decoder (512 points, width 256, 6 blocks, 4 heads).
@@ -63,6 +64,9 @@ class DecoderConfig:
     # Noise draws per encoded example in training: the point encoder is most of a step's cost, the
     # denoiser little, so each example's features serve several (noise, step) pairs.
     noise_draws: int = 1
+    # Training precision of the linear and convolution layers (methods/common/low_precision.py): "bfloat16"
+    # multiplies in bfloat16 against float32 weights; attention, norms and the loss stay float32.
+    train_dtype: str = "float32"
     inputs: tuple[str, ...] = ("robot",)  # the paper's decoder reads robot points only
 
     def __post_init__(self) -> None:
@@ -71,6 +75,8 @@ class DecoderConfig:
         bad = [i for i in self.inputs if i not in INPUTS]
         if bad or not self.inputs or len(set(self.inputs)) != len(self.inputs):
             raise ValueError(f"DecoderConfig.inputs {self.inputs!r}: expected distinct names among {INPUTS}")
+        if self.train_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"DecoderConfig.train_dtype {self.train_dtype!r}: 'float32' or 'bfloat16'")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "DecoderConfig":
@@ -313,22 +319,24 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
     n, length = tensors["actions"].shape[:2]
     losses = []
     model.train()
-    for step in range(steps):
-        idx = torch.randint(0, n, (min(batch, n),), generator=gen)
-        draw = {k: v[idx] for k, v in tensors.items()}
-        if windowed:
-            draw = _windows(draw, torch.randint(0, length - cfg.chunk + 1, (len(idx),), generator=gen), cfg.chunk)
-        loss = training_loss(model, ddpm, draw, gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        if ema is not None:
-            decay = min(0.9999, 1.0 - (1.0 + step) ** -cfg.ema_power)
-            with torch.no_grad():
-                for e, p in zip(ema, model.parameters()):
-                    e.lerp_(p, 1.0 - decay)
-        losses.append(loss.item())
+    with bf16_matmuls(model, enabled=cfg.train_dtype == "bfloat16"):
+        for step in range(steps):
+            idx = torch.randint(0, n, (min(batch, n),), generator=gen)
+            draw = {k: v[idx] for k, v in tensors.items()}
+            if windowed:
+                starts = torch.randint(0, length - cfg.chunk + 1, (len(idx),), generator=gen)
+                draw = _windows(draw, starts, cfg.chunk)
+            loss = training_loss(model, ddpm, draw, gen)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            if ema is not None:
+                decay = min(0.9999, 1.0 - (1.0 + step) ** -cfg.ema_power)
+                with torch.no_grad():
+                    for e, p in zip(ema, model.parameters()):
+                        e.lerp_(p, 1.0 - decay)
+            losses.append(loss.item())
     if ema is not None:
         with torch.no_grad():
             for e, p in zip(ema, model.parameters()):

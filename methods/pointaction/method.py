@@ -96,7 +96,7 @@ BUDGETS = {
     # 0.0104 / 0.144 -> 0.0106 / 0.127, PickCube 0.0106 / 0.221 -> 0.0106 / 0.215; persistence 0.0078 /
     # 0.083, 0.0123 / 0.142, 0.0112 / 0.199. PickCube's codec round trip 0.0082 / 0.153 -> 0.0075 / 0.146.
     "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
-                               point_widths=[32, 64, 128], frame_width=16),
+                               point_widths=[32, 64, 128], frame_width=16, train_dtype="bfloat16"),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
                              codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
                              background_snap=0.3, colour_snap=0.15, xyz_coding="log-depth",
@@ -151,8 +151,9 @@ class PointActionMethod(Method):
     # 302 s vs 579 s) and skips frame 0's padding copies inside the network; 9: the world model's weights
     # are made after seeding (their init had depended on what the worker drew before), fused AdamW for
     # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15;
-    # 11: the small world model codes later XYZ frames as log depth ratios to the scene (xyz_coding "log-depth").
-    version = 11
+    # 11: the small world model codes later XYZ frames as log depth ratios to the scene (xyz_coding "log-depth");
+    # 12: small decoders train with bfloat16 matrix products (methods/common/low_precision.py).
+    version = 12
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
