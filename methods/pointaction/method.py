@@ -75,6 +75,10 @@ BUDGETS = {
     # The ablation's oracle row (10 + 10 held-out seeds per task) at 1800 steps: 9 + 9 on each of PickCube,
     # PushCube and Lift, as at 2400 (version 9's run), for 3/4 of the decoders' time; 1200 steps of 16
     # examples with 1 draw (about half the time) fell to 7 + 7 on PickCube and 6 + 6 on Lift.
+    # The decoders multiply in bfloat16 (train_dtype; methods/common/low_precision.py): a step 1.18-1.58x
+    # faster on one core (benchmarks/decoder_precision.py); the oracle row 9 + 9, 9 + 9, 8 + 8 on PickCube,
+    # PushCube, Lift (float32: 9 + 9 each), and on Lift's next 30 held-out seeds (100010-39, id) 19/30
+    # against float32's 18/30.
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
     # Its recipe (README, "The world model"): an L1 light codec of 32 channels, 600 steps, background
