@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,9 +31,11 @@ def step_times(inputs: tuple[str, ...], dtype: str, steps: int, seed: int = 0) -
     from methods.pointaction.method import BUDGETS
 
     spec = BUDGETS["small"]["decoder"]
-    cfg_keys = {"n_points", "lr", "noise_draws", "point_widths", "frame_width"}
+    # As the method builds it: every budget key that names a DecoderConfig field overrides the preset.
+    fixed = {"inputs", "action_dim", "state_dim", "chunk", "train_dtype"}
+    tuned = {f.name for f in fields(dec.DecoderConfig)} - fixed
     cfg = dec.DecoderConfig.preset("small", inputs=inputs, action_dim=7, state_dim=16, chunk=49, train_dtype=dtype,
-                                   **{k: v for k, v in spec.items() if k in cfg_keys})
+                                   **{k: v for k, v in spec.items() if k in tuned})
     rng = np.random.default_rng(seed)
     n = 4 * spec["batch"]
     data = {"actions": rng.normal(size=(n, 49, 7)), "state": rng.normal(size=(n, 16))}

@@ -191,8 +191,7 @@ def test_dataset_from_recorded_demos(tmp_path):
 def test_bfloat16_training_lowers_the_loss_and_leaves_float32_weights():
     """train_dtype "bfloat16": the same steps with bfloat16 products; weights stay float32, the
     forwards are plain again afterwards, and the run differs from float32's only by rounding."""
-    cfg, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12))
-    data = {k: v[:, :12] if v.ndim > 2 else v for k, v in data.items()}
+    _, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12))
     runs = {}
     for dtype in ("float32", "bfloat16"):
         torch.manual_seed(0)
