@@ -405,6 +405,46 @@ def test_still_colour_snap_can_leave_pixels_whose_generated_depth_moved_far():
         WorldModelConfig(colour_snap_depth=-1.0)
 
 
+def test_world_model_dit_stages_can_multiply_in_bfloat16(monkeypatch):
+    """dit_train_dtype 'bfloat16': both DiT stages (the LoRA adapters too) run their linear layers through
+    low_precision's bfloat16 forward; the weights stay float32 and the model comes out plain."""
+    from methods.common import low_precision
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+
+    calls = {"stage": None, "n": {}}
+    plain = low_precision._linear_bf16
+
+    def counted(self, x):
+        calls["n"][calls["stage"]] = calls["n"].get(calls["stage"], 0) + 1
+        return plain(self, x)
+
+    monkeypatch.setattr(low_precision, "_linear_bf16", counted)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (2, 9, 32, 32, 3)).astype(np.uint8)
+    xyz = rng.normal(size=(2, 9, 32, 32, 3)).astype(np.float32)
+
+    def log(msg):  # the codec and each stage log as they end: the next one's calls count apart
+        calls["stage"] = next((nxt for done, nxt in (("  codec", "stage 1"), ("  stage 1", "stage 2"))
+                               if msg.startswith(done)), "after")
+
+    for dtype in ("float32", "bfloat16"):
+        calls["n"], calls["stage"] = {}, "codec"
+        torch.manual_seed(0)
+        wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=2, rgb_steps=2, joint_steps=2,
+                                                     spatial_factor=8, dit_train_dtype=dtype))
+        out = wm.fit(rgb, xyz, ["lift the cube"] * 2, log=log)
+        assert np.isfinite(out["joint_loss"]).all()
+        if dtype == "float32":
+            assert calls["n"] == {}
+        else:
+            assert calls["n"].get("stage 1", 0) > 0 and calls["n"].get("stage 2", 0) > 0
+            assert "codec" not in calls["n"]  # the codec has its own switch (codec_train_dtype)
+        assert all(p.dtype == torch.float32 for p in wm.dit.parameters())
+        assert not [m for m in wm.dit.modules() if "forward" in m.__dict__]
+    with pytest.raises(ValueError, match="dit_train_dtype 'half'"):
+        WorldModelConfig.preset("tiny", dit_train_dtype="half")
+
+
 def test_world_model_dit_size_can_differ_from_the_codecs():
     from methods.pointaction.world_model import WorldModelConfig
 

@@ -103,6 +103,7 @@ BUDGETS = {
                                point_widths=[32, 64, 128], frame_width=16, train_dtype="bfloat16"),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
                              codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
+                             dit_train_dtype="bfloat16",
                              background_snap=0.3, colour_snap=0.15, xyz_coding="log-depth",
                              xyz_reference="scene", latent_stats="position", dit_prediction="sample",
                              dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
@@ -156,8 +157,9 @@ class PointActionMethod(Method):
     # are made after seeding (their init had depended on what the worker drew before), fused AdamW for
     # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15;
     # 11: the small world model codes later XYZ frames as log depth ratios to the scene (xyz_coding "log-depth");
-    # 12: small decoders train with bfloat16 matrix products (methods/common/low_precision.py).
-    version = 12
+    # 12: small decoders train with bfloat16 matrix products (methods/common/low_precision.py);
+    # 13: so do the small world model's DiT stages (dit_train_dtype).
+    version = 13
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)

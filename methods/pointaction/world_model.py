@@ -36,6 +36,7 @@ import torch
 
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
 from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig
+from methods.common.low_precision import bf16_matmuls
 from methods.pointaction.text_encoder import make_text_encoder
 from methods.pointaction.video_model import (PREDICTIONS, JointVideoDiT, VideoModelConfig, add_lora,
                                              flow_matching_loss, make_backbone, rgb_flow_matching_loss,
@@ -106,6 +107,10 @@ class WorldModelConfig:
     codec_reference: bool = False  # the light codec decodes with the clip's first frame beside the latents
     codec_loss: str = "mse"  # the light codec's reconstruction loss: "mse" | "l1" (LightCodecConfig.loss)
     codec_train_dtype: str = "float32"  # its convolutions' precision in training (LightCodecConfig.train_dtype)
+    # The DiT stages' linear and convolution layers multiply in bfloat16 while training ("float32" |
+    # "bfloat16"; methods/common/low_precision.bf16_matmuls: attention, norms and the loss stay float32,
+    # the weights float32). The small budget's DiT (PickCube clips, one core): stage 1 108 -> 91 ms a step, stage 2 249 -> 216.
+    dit_train_dtype: str = "float32"
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" | "log-depth" (XYZ_CODINGS)
     xyz_reference: str = "first"  # "change" / "log-depth" from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
     # Generated depths inside the gap between a pixel's first-frame surface and the static background
@@ -165,6 +170,8 @@ class WorldModelConfig:
         if self.dit and self.dit not in DIT_PRESETS:
             raise ValueError(f"world model dit {self.dit!r}: a DiT size preset, one of {sorted(DIT_PRESETS)}, "
                              "or '' for the model's own")
+        if self.dit_train_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"world model dit_train_dtype {self.dit_train_dtype!r}: 'float32' or 'bfloat16'")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"world model lr_schedule {self.lr_schedule!r}: choose one of {list(LR_SCHEDULES)}")
         if not 0 <= self.single_history <= 1:
@@ -554,11 +561,13 @@ class PointWorldModel:
 
         # Stage 1: RGB only, plain backbone.
         backbone = self.dit.transformer
+        low = cfg.dit_train_dtype == "bfloat16"
         t1 = time.perf_counter()
-        losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(), cfg.lr_schedule,
-                        lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen,
-                                                                prediction=cfg.dit_prediction,
-                                                                p_single_history=cfg.single_history))
+        with bf16_matmuls(backbone, enabled=low):
+            losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(), cfg.lr_schedule,
+                            lambda idx, txt: rgb_flow_matching_loss(backbone, z_rgb[idx], txt, gen,
+                                                                    prediction=cfg.dit_prediction,
+                                                                    p_single_history=cfg.single_history))
         out["rgb_s"], out["rgb_loss"] = time.perf_counter() - t1, _ends(losses)
         log(f"  stage 1 (RGB pretrain): {cfg.rgb_steps} steps, loss {_fmt(losses)}, {out['rgb_s']:.0f} s")
         # Stage 2: joint RGB | XYZ with LoRA adapters; the backbone stays frozen.
@@ -566,8 +575,9 @@ class PointWorldModel:
         self.lora = True
         params = [p for n, p in self.dit.named_parameters() if n in set(trainable)]
         t2 = time.perf_counter()
-        losses = _train(params, cfg.lr, cfg.joint_steps, batches(), cfg.lr_schedule,
-                        lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
+        with bf16_matmuls(self.dit, enabled=low):  # entered after add_lora, so the adapters' layers too
+            losses = _train(params, cfg.lr, cfg.joint_steps, batches(), cfg.lr_schedule,
+                            lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
         out["joint_s"], out["joint_loss"] = time.perf_counter() - t2, _ends(losses)
         log(f"  stage 2 (joint RGB-XYZ, LoRA rank {cfg.lora_rank}): {cfg.joint_steps} steps, loss "
             f"{_fmt(losses)}, {out['joint_s']:.0f} s")
