@@ -99,6 +99,10 @@ BUDGETS = {
     # Chamfer-L1 / AbsRel, changes -> log depth: Lift 0.0063 / 0.054 -> 0.0056 / 0.053, PushCube
     # 0.0104 / 0.144 -> 0.0106 / 0.127, PickCube 0.0106 / 0.221 -> 0.0106 / 0.215; persistence 0.0078 /
     # 0.083, 0.0123 / 0.142, 0.0112 / 0.199. PickCube's codec round trip 0.0082 / 0.153 -> 0.0075 / 0.146.
+    # The DiT stages multiply in bfloat16 too (dit_train_dtype, version 13): 20 held-out seeds 100000-19,
+    # Chamfer-L1 / AbsRel, float32 -> bfloat16: Lift 0.0056 / 0.052 -> 0.0058 / 0.052, PushCube 0.0106 /
+    # 0.137 -> 0.0105 / 0.139, PickCube 0.0114 / 0.243 -> 0.0114 / 0.245 (persistence 0.0079 / 0.082,
+    # 0.0126 / 0.148, 0.0121 / 0.231); the stages' time in the ablation run 7-10 % less.
     "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16, train_dtype="bfloat16"),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,

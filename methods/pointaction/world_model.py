@@ -109,7 +109,8 @@ class WorldModelConfig:
     codec_train_dtype: str = "float32"  # its convolutions' precision in training (LightCodecConfig.train_dtype)
     # The DiT stages' linear and convolution layers multiply in bfloat16 while training ("float32" |
     # "bfloat16"; methods/common/low_precision.bf16_matmuls: attention, norms and the loss stay float32,
-    # the weights float32). The small budget's DiT (PickCube clips, one core): stage 1 108 -> 91 ms a step, stage 2 249 -> 216.
+    # the weights float32). The small budget's DiT (PickCube clips, one core): stage 1 108 -> 91 ms
+    # a step, stage 2 249 -> 216.
     dit_train_dtype: str = "float32"
     xyz_coding: str = "change"  # later XYZ frames as: "change" (per axis) | "ray-depth" | "log-depth" (XYZ_CODINGS)
     xyz_reference: str = "first"  # "change" / "log-depth" from: "first" (the clip's frame 0) | "scene" (XYZ_REFERENCES)
