@@ -411,11 +411,12 @@ def test_world_model_dit_stages_can_multiply_in_bfloat16(monkeypatch):
     from methods.common import low_precision
     from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
 
-    calls = {"stage": None, "n": {}}
+    calls = {"stage": None, "n": {}, "layers": set()}
     plain = low_precision._linear_bf16
 
     def counted(self, x):
         calls["n"][calls["stage"]] = calls["n"].get(calls["stage"], 0) + 1
+        calls["layers"].add(id(self))
         return plain(self, x)
 
     monkeypatch.setattr(low_precision, "_linear_bf16", counted)
@@ -439,6 +440,9 @@ def test_world_model_dit_stages_can_multiply_in_bfloat16(monkeypatch):
         else:
             assert calls["n"].get("stage 1", 0) > 0 and calls["n"].get("stage 2", 0) > 0
             assert "codec" not in calls["n"]  # the codec has its own switch (codec_train_dtype)
+            adapters = {id(m) for n, m in wm.dit.named_modules()
+                        if isinstance(m, torch.nn.Linear) and ("lora_A" in n or "lora_B" in n)}
+            assert adapters and adapters <= calls["layers"]
         assert all(p.dtype == torch.float32 for p in wm.dit.parameters())
         assert not [m for m in wm.dit.modules() if "forward" in m.__dict__]
     with pytest.raises(ValueError, match="dit_train_dtype 'half'"):
