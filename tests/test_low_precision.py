@@ -1,5 +1,7 @@
 """bf16_matmuls: linear and convolution layers multiply in bfloat16 inside the block, float32 outside."""
 
+import warnings
+
 import pytest
 import torch
 from torch import nn
@@ -51,3 +53,46 @@ def test_disabled_or_already_replaced_forwards_are_left_alone():
     with bf16_matmuls(net):
         assert net[3].forward is own
     assert net[3].forward is own
+
+
+@pytest.mark.parametrize("kernels, expect", [(True, "bfloat16"), (False, "float32")])
+def test_auto_precision_is_bfloat16_only_where_the_cpu_has_its_kernels(monkeypatch, kernels, expect):
+    from methods.common import low_precision as lp
+
+    monkeypatch.setattr(lp, "bf16_kernels", lambda: kernels)
+    assert lp.resolve_precision("auto") == expect
+    assert lp.resolve_precision("float32") == "float32" and lp.resolve_precision("bfloat16") == "bfloat16"
+    with pytest.raises(ValueError, match="codec_train_dtype 'bf16'.*auto"):
+        lp.resolve_precision("bf16", "codec_train_dtype")
+
+
+def test_bfloat16_by_name_on_a_cpu_without_its_kernels_warns(monkeypatch):
+    from methods.common import low_precision as lp
+
+    net = _net()
+    monkeypatch.setattr(lp, "bf16_kernels", lambda: False)
+    with pytest.warns(RuntimeWarning, match="without oneDNN bfloat16 kernels"), bf16_matmuls(net):
+        pass
+    monkeypatch.setattr(lp, "bf16_kernels", lambda: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with bf16_matmuls(net):
+            pass
+        with bf16_matmuls(net, enabled=False):
+            pass
+
+
+@pytest.mark.parametrize("kernels", [True, False])
+def test_the_small_budget_resolves_auto_before_its_parts_are_keyed(monkeypatch, kernels):
+    from methods.common import low_precision as lp
+    from methods.pointaction.method import BUDGETS, PRECISION_KEYS, resolved_precisions
+
+    monkeypatch.setattr(lp, "bf16_kernels", lambda: kernels)
+    for part in ("decoder", "world"):
+        spec = BUDGETS["small"][part]
+        out = resolved_precisions(spec)
+        assert [k for k in spec if k in PRECISION_KEYS and spec[k] == "auto"]  # the budget does say "auto"
+        assert {k: v for k, v in out.items() if k not in PRECISION_KEYS} == \
+            {k: v for k, v in spec.items() if k not in PRECISION_KEYS}
+        # With the kernels, the spec is the one version 13's parts were keyed by ("bfloat16").
+        assert all(out[k] == ("bfloat16" if kernels else "float32") for k in PRECISION_KEYS if k in spec)

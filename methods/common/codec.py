@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from methods.common.checkpoint import load_weights, read_config, save_checkpoint
+from methods.common.low_precision import warn_if_slow
 
 
 class LatentCodec(Protocol):
@@ -93,7 +94,7 @@ class LightCodecConfig:
     # The convolutions' precision while training ("float32" | "bfloat16", autocast; the weights and
     # the optimiser stay float32, and encode/decode run in float32 after). On a CPU with AVX-512 BF16
     # a small codec's training step takes about half the time; its convolutions are most of a small
-    # world model's training.
+    # world model's training. On an AVX2-only CPU it is much slower than float32 (low_precision.py).
     train_dtype: str = "float32"
 
     def __post_init__(self) -> None:
@@ -164,6 +165,7 @@ class LightCodec(nn.Module):
         opt = torch.optim.AdamW(self.parameters(), lr=lr)
         losses = []
         low = self.cfg.train_dtype == "bfloat16"
+        warn_if_slow(self.cfg.train_dtype, "LightCodec")
         for _ in range(steps):
             idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
             x = videos[idx]

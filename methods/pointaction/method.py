@@ -37,6 +37,7 @@ import torch
 from harness.api import POLICY, WORLD_MODEL, ActionChunk, Method, Observation, Rollout4D, TaskSpec
 from harness.training import CACHE_VERSION
 from harness.units import short_hash
+from methods.common.low_precision import resolve_precision
 from methods.pointaction import action_space
 from tasks.control import EE_CONTROL, STEPS_PER_CHUNK_STEP
 from tasks.importers import PAPER_FRAMES
@@ -103,11 +104,16 @@ BUDGETS = {
     # Chamfer-L1 / AbsRel, float32 -> bfloat16: Lift 0.0056 / 0.052 -> 0.0058 / 0.052, PushCube 0.0106 /
     # 0.137 -> 0.0105 / 0.139, PickCube 0.0114 / 0.243 -> 0.0114 / 0.245 (persistence 0.0079 / 0.082,
     # 0.0126 / 0.148, 0.0121 / 0.231); the stages' time in the ablation run 7-10 % less.
+    # Those precisions are "auto" (low_precision.resolve_precision): bfloat16 where the CPU has oneDNN's
+    # bfloat16 kernels (AVX-512 / AMX, as the machines of the runs above had: bfloat16 was faster there),
+    # float32 where it has not (AVX2 only: there bfloat16 made the small decoders' step 5.8-8.7x slower,
+    # the codec's 13x). Resolved before a part's cache key is made, so the key and made_from.json name
+    # the precision a part was trained in.
     "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
-                               point_widths=[32, 64, 128], frame_width=16, train_dtype="bfloat16"),
+                               point_widths=[32, 64, 128], frame_width=16, train_dtype="auto"),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
-                             codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="bfloat16",
-                             dit_train_dtype="bfloat16",
+                             codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="auto",
+                             dit_train_dtype="auto",
                              background_snap=0.3, colour_snap=0.15, xyz_coding="log-depth",
                              xyz_reference="scene", latent_stats="position", dit_prediction="sample",
                              dit="tiny", rgb_steps=1600, joint_steps=1600, lr=1e-3),
@@ -225,12 +231,13 @@ class PointActionMethod(Method):
             paths[kind] = str(folder.resolve())
             return folder
 
-        dec_spec = {**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames, "stride": cfg.stride}
+        dec_spec = resolved_precisions({**budget["decoder"], "inputs": list(v.inputs), "frames": cfg.frames,
+                                        "stride": cfg.stride})
         part("decoder", dec_spec, lambda d: _train_decoder(
             shared_demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride)
             if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log))
         if v.source == "generated":
-            wspec = {**budget["world"], "text_encoder": cfg.text_encoder}
+            wspec = resolved_precisions({**budget["world"], "text_encoder": cfg.text_encoder})
             part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log))
             if "robot" in v.inputs and cfg.segmenter == "learned":
                 part("segmenter", budget["segmenter"],
@@ -422,6 +429,16 @@ def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) 
     log(f"  decoder {cfg.inputs}: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params, {spec['steps']} "
         f"steps, loss {np.mean(losses[:20]):.3f} -> {np.mean(losses[-20:]):.3f}, {time.perf_counter() - t:.0f} s")
     save_decoder(model, folder)
+
+
+# Budget keys that name a training precision (DecoderConfig.train_dtype, WorldModelConfig's two).
+PRECISION_KEYS = ("train_dtype", "codec_train_dtype", "dit_train_dtype")
+
+
+def resolved_precisions(spec: dict) -> dict:
+    """A part's budget with "auto" precisions resolved for this CPU. On a CPU with bfloat16 kernels the
+    small budget's spec (hence its parts' cache keys) is what it was before "auto" existed."""
+    return {k: resolve_precision(v, k) if k in PRECISION_KEYS else v for k, v in spec.items()}
 
 
 def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, folder: Path, log) -> None:
