@@ -39,6 +39,28 @@ def package_versions() -> dict:
     return out
 
 
+def cpu_info() -> dict:
+    """The CPU's model and what PyTorch makes of it. Training speed, and which precision a budget's
+    "auto" trains in (methods/common/low_precision.py), depend on them."""
+    out: dict = {"model": None}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                out["model"] = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        out["model"] = platform.processor() or None
+    try:
+        import torch
+
+        from methods.common.low_precision import bf16_kernels
+    except ImportError:
+        return out
+    out["torch_capability"] = torch.backends.cpu.get_cpu_capability()
+    out["bf16_kernels"] = bf16_kernels()
+    return out
+
+
 def collect() -> dict:
     return {
         "git": git_state(),
@@ -47,6 +69,7 @@ def collect() -> dict:
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
+        "cpu": cpu_info(),
         "host": socket.gethostname(),
         "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES")
                 if k in os.environ},

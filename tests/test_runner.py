@@ -40,6 +40,7 @@ def test_manifest_has_provenance(smoke_run):
     prov = m["provenance"]
     assert "sha" in prov["git"] and "dirty" in prov["git"]
     assert {"torch", "mujoco", "robosuite", "mani-skill"} <= set(prov["packages"])
+    assert prov["cpu"]["torch_capability"] and prov["cpu"]["bf16_kernels"] in (True, False)
     assert m["seeds"]["test"] == [100000 + i for i in range(5)]
 
 
