@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-STAGES = (("codec", "codec_s", "codec_steps"), ("stage 1", "rgb_s", "rgb_steps"), ("stage 2", "joint_s", "joint_steps"))
+STAGES = (("codec", "codec_s"), ("stage 1", "rgb_s"), ("stage 2", "joint_s"))  # name, PointWorldModel.fit's timing
 
 
 def random_clips(n: int, seed: int = 0):
@@ -38,7 +38,6 @@ def stage_seconds(dtype: str, steps: int, clips, seed: int = 0) -> dict[str, flo
     covers what it does once before its loop, small beside `steps` steps)."""
     import torch
 
-    sys.path.insert(0, str(ROOT))
     from methods.pointaction.method import BUDGETS
     from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
 
@@ -49,7 +48,7 @@ def stage_seconds(dtype: str, steps: int, clips, seed: int = 0) -> dict[str, flo
     wm = PointWorldModel(WorldModelConfig.preset(BUDGETS["small"]["world"]["preset"], **over))
     rgb, xyz, cam2world = clips
     out = wm.fit(rgb, xyz, ["pick up the cube"] * len(rgb), seed=seed, log=lambda *_: None, cam2world=cam2world)
-    return {name: out[key] / steps for name, key, _ in STAGES}
+    return {name: out[key] / steps for name, key in STAGES}
 
 
 def main() -> None:
@@ -66,16 +65,16 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=8)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    warnings.simplefilter("ignore", RuntimeWarning)  # the slow-bfloat16 warning is what this measures
+    warnings.filterwarnings("ignore", message=".*without oneDNN bfloat16 kernels")  # what this measures
     print(json.dumps({"cpu_capability": torch.backends.cpu.get_cpu_capability(), "bf16_kernels": bf16_kernels(),
                       "auto": resolve_precision("auto")}), flush=True)
     clips = random_clips(a.clips)
-    ms = {d: {name: [] for name, _, _ in STAGES} for d in ("float32", "bfloat16")}
+    ms = {d: {name: [] for name, _ in STAGES} for d in ("float32", "bfloat16")}
     for _ in range(a.rounds):
         for dtype in ms:
             for name, s in stage_seconds(dtype, a.steps, clips).items():
                 ms[dtype][name].append(s)
-    for name, _, _ in STAGES:
+    for name, _ in STAGES:
         f32, b16 = (1000 * float(np.median(ms[d][name])) for d in ("float32", "bfloat16"))
         print(json.dumps({"stage": name, "float32_ms": round(f32, 1), "bfloat16_ms": round(b16, 1),
                           "speedup": round(f32 / b16, 2)}), flush=True)
