@@ -80,6 +80,16 @@ BUDGETS = {
     # faster on one core (benchmarks/decoder_precision.py); the oracle row 9 + 9, 9 + 9, 8 + 8 on PickCube,
     # PushCube, Lift (float32: 9 + 9 each), and on Lift's next 30 held-out seeds (100010-39, id) 19/30
     # against float32's 18/30.
+    # Beyond the suite's 10 seeds that row was weaker: 20 + 20 held-out seeds (results/ablation-oracle-small-
+    # wide, float32) PickCube 13 + 13, Lift 14 + 14 of 20. The decoder underfits (decoded positions against
+    # the expert's on its own training demos: PickCube 1.00 cm, Lift 2.04 cm; on Lift the hand is a few
+    # pixels, 0-1 of 32 FPS points within 6 cm of the grip site). Robot-point decoders on the same demos, one
+    # key changed, oracle on seeds 100000-39 (id), PickCube / Lift: 1800 steps of 32 points 28 / 25 of 40,
+    # 2400 steps 32 / 28, 3600 steps 35 / 28, 128 points 30 of 40 on Lift, 2400 steps of 128 points 33 / 34,
+    # 3600 steps of 128 points 39 / 37. Averaging 8 samples or starting DDIM from zero noise did not reduce
+    # the error (a bias, not spread), nor did a Fourier encoding of the points. Version 14 takes 2400 steps
+    # of 128 points for every decoder (the rows share one budget): float32 on one AVX2 core a robot-point
+    # step is 163 -> 271 ms and an RGB step 422 ms either way; 3600 steps would cost half as much again.
     # The world model samples without text guidance: one instruction per task leaves CFG nothing to
     # steer by but its own noise (PickCube, 5 held-out seeds: Chamfer-L1 0.021 at 2.5, 0.019 at 1).
     # Its recipe (README, "The world model"): an L1 light codec of 32 channels, 600 steps, background
@@ -109,7 +119,7 @@ BUDGETS = {
     # float32 where it has not (AVX2 only: there bfloat16 made the small decoders' step 5.8-8.7x slower,
     # the codec's 13x). Resolved before a part's cache key is made, so the key and made_from.json name
     # the precision a part was trained in.
-    "small": dict(decoder=dict(preset="small", steps=1800, batch=8, n_points=32, lr=1e-3, noise_draws=2,
+    "small": dict(decoder=dict(preset="small", steps=2400, batch=8, n_points=128, lr=1e-3, noise_draws=2,
                                point_widths=[32, 64, 128], frame_width=16, train_dtype="auto"),
                   world=dict(preset="small", spatial_factor=8, latent_channels=16, cfg_scale=1.0,
                              codec_channels=32, codec_steps=600, codec_loss="l1", codec_train_dtype="auto",
@@ -168,8 +178,9 @@ class PointActionMethod(Method):
     # the decoder and the DiT stages; 10: small decoders 1800 steps, small world model's colour_snap 0.15;
     # 11: the small world model codes later XYZ frames as log depth ratios to the scene (xyz_coding "log-depth");
     # 12: small decoders train with bfloat16 matrix products (methods/common/low_precision.py);
-    # 13: so do the small world model's DiT stages (dit_train_dtype).
-    version = 13
+    # 13: so do the small world model's DiT stages (dit_train_dtype); 14: small decoders 2400 steps of
+    # 128 FPS points a frame (the oracle row above 80 % beyond the suite's seeds).
+    version = 14
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
