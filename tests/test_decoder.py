@@ -171,6 +171,26 @@ def test_fps_spreads_points():
     assert farthest_point_sample(np.zeros((0, 3)), 4).shape == (4, 3)
 
 
+def test_fps_backend_picks_the_reference_loops_indices(pickcube_render):
+    """make setup installs fpsample; its picks must be the numpy loop's, ties included, or decoders
+    trained with and without it would differ. Ties: an exact lattice from every start point, and a
+    rendered frame, where background pixels at the far plane are equally far."""
+    from methods.common.fps import backend, fps_indices, fps_indices_loop
+
+    assert backend() == "fpsample", "fpsample is a dependency: run make setup"
+    lattice = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(np.float32) * 0.25
+    for start in range(len(lattice)):
+        np.testing.assert_array_equal(fps_indices(lattice, 32, start), fps_indices_loop(lattice, 32, start))
+    rng = np.random.default_rng(0)
+    clouds = [rng.normal(0, 0.1, (int(rng.integers(200, 3000)), 3)).astype(np.float32) for _ in range(5)]
+    for seed in (0, 1):
+        obs = pickcube_render.reset(seed)
+        clouds += [obs.xyz.reshape(-1, 3).astype(np.float32), obs.xyz[obs.robot_mask].astype(np.float32)]
+    for cloud in clouds:
+        start = int(rng.integers(len(cloud)))
+        np.testing.assert_array_equal(fps_indices(cloud, 128, start), fps_indices_loop(cloud, 128, start))
+
+
 def test_dataset_from_recorded_demos(tmp_path):
     from tasks.demos import DemoConfig, record_demos
 
