@@ -1,6 +1,7 @@
-"""Farthest point sampling on rendered frames: fpsample (what methods/common/fps.py uses) against
-the numpy reference loop, in one process on the same clouds; the ratio is what to compare. Every
-cloud's picks are compared as well (they must be equal: decoders trained with either must match).
+"""Farthest point sampling on rendered frames: methods/common/fps.py's loop (`fps_indices`) against
+its reference (`fps_indices_reference`, what decoders up to method version 14 were trained on), in
+one process on the same clouds; the ratio is what to compare. Every cloud's picks are compared as
+well: they must be equal, or decoders trained on them differ.
 
     .venv/bin/python benchmarks/fps_speed.py [--task maniskill/PickCube] [--frames 20] [--size 64] [--points 128]
 """
@@ -47,7 +48,7 @@ def time_backend(fn, cloud_list: list[np.ndarray], n: int) -> tuple[float, list[
 
 def main() -> None:
     sys.path.insert(0, str(ROOT))
-    from methods.common.fps import backend, fps_indices, fps_indices_loop
+    from methods.common.fps import fps_indices, fps_indices_reference
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--task", default="maniskill/PickCube")
@@ -55,16 +56,14 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--points", type=int, default=128)
     a = ap.parse_args()
-    if backend() != "fpsample":
-        raise SystemExit("fpsample is not installed (it is a dependency): run make setup")
     for kind, cl in clouds(a.task, a.frames, a.size).items():
         cl = [c for c in cl if len(c) > a.points]
-        t_loop, p_loop = time_backend(fps_indices_loop, cl, a.points)
+        t_ref, p_ref = time_backend(fps_indices_reference, cl, a.points)
         t_fast, p_fast = time_backend(fps_indices, cl, a.points)
-        same = sum(np.array_equal(x, y) for x, y in zip(p_loop, p_fast, strict=True))
+        same = sum(np.array_equal(x, y) for x, y in zip(p_ref, p_fast, strict=True))
         row = {"task": a.task, "cloud": kind, "clouds": len(cl), "mean_points": int(np.mean([len(c) for c in cl])),
-               "points": a.points, "loop_ms": round(1e3 * t_loop / len(cl), 2),
-               "fpsample_ms": round(1e3 * t_fast / len(cl), 2), "ratio": round(t_loop / t_fast, 1),
+               "points": a.points, "reference_ms": round(1e3 * t_ref / len(cl), 2),
+               "fast_ms": round(1e3 * t_fast / len(cl), 2), "ratio": round(t_ref / t_fast, 1),
                "same_picks": same}
         print(json.dumps(row))
 

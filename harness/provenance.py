@@ -12,7 +12,7 @@ from importlib import metadata
 from pathlib import Path
 
 PACKAGES = ("pointaction-bench", "torch", "numpy", "mujoco", "robosuite", "mani-skill", "sapien",
-            "gymnasium", "pandas", "pyarrow", "diffusers", "peft", "ray", "rerun-sdk", "fpsample")
+            "gymnasium", "pandas", "pyarrow", "diffusers", "peft", "ray", "rerun-sdk")
 REPO = Path(__file__).resolve().parent.parent
 
 

@@ -171,24 +171,30 @@ def test_fps_spreads_points():
     assert farthest_point_sample(np.zeros((0, 3)), 4).shape == (4, 3)
 
 
-def test_fps_backend_picks_the_reference_loops_indices(pickcube_render):
-    """make setup installs fpsample; its picks must be the numpy loop's, ties included, or decoders
-    trained with and without it would differ. Ties: an exact lattice from every start point, and a
-    rendered frame, where background pixels at the far plane are equally far."""
-    from methods.common.fps import backend, fps_indices, fps_indices_loop
+def test_fast_fps_picks_the_reference_loops_indices(pickcube_render):
+    """Decoders are trained on FPS picks, so the fast loop must pick as the reference does, ties
+    included: an exact lattice from every start point, a float32 near-tie, random clouds, and
+    rendered frames (all pixels, and the robot's)."""
+    from methods.common.fps import fps_indices, fps_indices_reference
 
-    assert backend() == "fpsample", "fpsample is a dependency: run make setup"
     lattice = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(np.float32) * 0.25
     for start in range(len(lattice)):
-        np.testing.assert_array_equal(fps_indices(lattice, 32, start), fps_indices_loop(lattice, 32, start))
+        np.testing.assert_array_equal(fps_indices(lattice, 32, start), fps_indices_reference(lattice, 32, start))
     rng = np.random.default_rng(0)
+    # Two points whose float32 squared distances from the start differ (3.999999, 3.9999993) and
+    # whose distances do not (1.9999998): the reference takes the first; comparing squares, the second.
+    near_tie = np.array([[0, 0, 0], [-1.6447535753250122, -1.1320359706878662, -0.1152363270521164],
+                         [-1.1833715438842773, -0.5539621710777283, 1.5141853094100952]], np.float32)
+    near_tie = np.concatenate([near_tie, rng.normal(0, 0.01, (50, 3)).astype(np.float32)])
+    assert fps_indices_reference(near_tie, 8, 0)[1] == 1
+    np.testing.assert_array_equal(fps_indices(near_tie, 8, 0), fps_indices_reference(near_tie, 8, 0))
     clouds = [rng.normal(0, 0.1, (int(rng.integers(200, 3000)), 3)).astype(np.float32) for _ in range(5)]
     for seed in (0, 1):
         obs = pickcube_render.reset(seed)
         clouds += [obs.xyz.reshape(-1, 3).astype(np.float32), obs.xyz[obs.robot_mask].astype(np.float32)]
     for cloud in clouds:
         start = int(rng.integers(len(cloud)))
-        np.testing.assert_array_equal(fps_indices(cloud, 128, start), fps_indices_loop(cloud, 128, start))
+        np.testing.assert_array_equal(fps_indices(cloud, 128, start), fps_indices_reference(cloud, 128, start))
 
 
 def test_dataset_from_recorded_demos(tmp_path):

@@ -4,18 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # C++ exact FPS, ~7x faster than the loop below (a dependency; the loop stays as the reference)
-    import fpsample as _fpsample
-except ImportError:  # pragma: no cover - a platform without its wheel
-    _fpsample = None
 
-
-def backend() -> str:
-    return "fpsample" if _fpsample is not None else "numpy"
-
-
-def fps_indices_loop(pts: np.ndarray, n: int, start: int) -> np.ndarray:
-    """The reference: exact FPS from `start`; among equally far points the lowest index wins."""
+def fps_indices_reference(pts: np.ndarray, n: int, start: int) -> np.ndarray:
+    """The definition (every decoder up to method version 14 was trained on its picks): exact FPS from
+    `start` on float32 Euclidean distances; among equally far points the lowest index wins."""
     chosen = np.empty(n, int)
     chosen[0] = start
     dist = np.linalg.norm(pts - pts[start], axis=1)
@@ -26,14 +18,29 @@ def fps_indices_loop(pts: np.ndarray, n: int, start: int) -> np.ndarray:
 
 
 def fps_indices(pts: np.ndarray, n: int, start: int) -> np.ndarray:
-    """The loop's indices, by fpsample when installed. fpsample breaks ties (pixels at the far
-    plane are equally far) towards the last index, so it runs on the reversed cloud and its indices
-    are mapped back: the lowest index wins, as in the loop, and decoders trained either way match."""
-    if _fpsample is None:
-        return fps_indices_loop(pts, n, start)
-    last = len(pts) - 1
-    idx = _fpsample.fps_sampling(np.ascontiguousarray(pts[::-1]), n, start_idx=last - start)
-    return last - np.asarray(idx, int)
+    """The reference's picks, bit for bit, 2-5x faster (a robot's ~400 pixels / a frame's 4096;
+    benchmarks/fps_speed.py): the axes as rows and in-place arithmetic in the order `np.linalg.norm`
+    sums (x² + y², then + z², then the square root), so every distance, and so every tie, is the
+    same. fpsample is not used: it compares squared distances, which the float32 square root can
+    round equal, and picks otherwise on such ties (31 of PickCube's 3920 demo frames)."""
+    cols = np.ascontiguousarray(pts.T, dtype=np.float32)  # (3, P): one row per axis
+    diff, dist_c = np.empty_like(cols), np.empty_like(cols[0])
+    chosen = np.empty(n, int)
+    chosen[0] = start
+    dist = _distances(cols, start, diff, dist_c).copy()
+    for i in range(1, n):
+        chosen[i] = int(np.argmax(dist))
+        np.minimum(dist, _distances(cols, chosen[i], diff, dist_c), out=dist)
+    return chosen
+
+
+def _distances(cols: np.ndarray, c: int, diff: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Distances from point c into `out`, as np.linalg.norm rounds them: ((dx² + dy²) + dz²) ** 0.5."""
+    np.subtract(cols, cols[:, c : c + 1], out=diff)
+    np.multiply(diff, diff, out=diff)
+    np.add(diff[0], diff[1], out=out)
+    np.add(out, diff[2], out=out)
+    return np.sqrt(out, out=out)
 
 
 def farthest_point_sample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
