@@ -38,7 +38,7 @@ def clouds(task_name: str, frames: int, size: int) -> dict[str, list[np.ndarray]
     return out
 
 
-def time_backend(fn, cloud_list: list[np.ndarray], n: int) -> tuple[float, list[np.ndarray]]:
+def time_picks(fn, cloud_list: list[np.ndarray], n: int) -> tuple[float, list[np.ndarray]]:
     picks = []
     start = time.perf_counter()
     for c in cloud_list:
@@ -58,8 +58,8 @@ def main() -> None:
     a = ap.parse_args()
     for kind, cl in clouds(a.task, a.frames, a.size).items():
         cl = [c for c in cl if len(c) > a.points]
-        t_ref, p_ref = time_backend(fps_indices_reference, cl, a.points)
-        t_fast, p_fast = time_backend(fps_indices, cl, a.points)
+        t_ref, p_ref = time_picks(fps_indices_reference, cl, a.points)
+        t_fast, p_fast = time_picks(fps_indices, cl, a.points)
         same = sum(np.array_equal(x, y) for x, y in zip(p_ref, p_fast, strict=True))
         row = {"task": a.task, "cloud": kind, "clouds": len(cl), "mean_points": int(np.mean([len(c) for c in cl])),
                "points": a.points, "reference_ms": round(1e3 * t_ref / len(cl), 2),
