@@ -32,6 +32,12 @@ def _torch() -> str:
             f"CUDA {'available' if torch.cuda.is_available() else 'not available'}")
 
 
+def _device() -> str:
+    from methods.common.device import device_name, resolve_device
+
+    return f"PointAction's parts on {device_name(resolve_device())}"  # raises, saying why, on a bad name
+
+
 def _mujoco_render() -> str:
     from tasks.sim_env import configure_rendering
 
@@ -91,6 +97,8 @@ def _robocasa() -> str:
 
 CHECKS = [
     Check("torch", "pip install torch==2.13.0 (see README, Set-up)", _torch),
+    Check("device", "unset POINTACTION_DEVICE (the CPU), or give cpu, cuda, cuda:N or auto (README, PointAction)",
+          _device),
     Check("mujoco-render", f"apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6, or {SETUP}; "
           "or try MUJOCO_GL=osmesa", _mujoco_render),
     Check("robosuite", "pip install robosuite==1.5.2 mujoco==3.3.7", lambda: _timed_task(

@@ -61,6 +61,15 @@ def cpu_info() -> dict:
     return out
 
 
+def gpu_info() -> list[str]:
+    """The CUDA devices torch sees (their names); none on a CPU build."""
+    import torch
+
+    if not torch.cuda.is_available():
+        return []
+    return [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())]
+
+
 def collect() -> dict:
     return {
         "git": git_state(),
@@ -70,8 +79,10 @@ def collect() -> dict:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
         "cpu": cpu_info(),
+        "gpus": gpu_info(),
         "host": socket.gethostname(),
-        "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES")
+        "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES",
+                                           "POINTACTION_DEVICE")
                 if k in os.environ},
     }
 

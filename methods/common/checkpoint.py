@@ -25,7 +25,8 @@ def save_checkpoint(module: nn.Module, cfg, directory: Path, stem: str) -> None:
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.contiguous() for k, v in module.state_dict().items()}, str(directory / f"{stem}.safetensors"))
+    # Host copies: a module trained on a GPU saves the same file a CPU-trained one does.
+    save_file({k: v.cpu().contiguous() for k, v in module.state_dict().items()}, str(directory / f"{stem}.safetensors"))
     (directory / f"{stem}_config.json").write_text(json.dumps(asdict(cfg), indent=2))
 
 

@@ -167,7 +167,7 @@ class LightCodec(nn.Module):
         low = self.cfg.train_dtype == "bfloat16"
         warn_if_slow(self.cfg.train_dtype, "LightCodec")
         for _ in range(steps):
-            idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen)
+            idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen).to(videos.device)
             x = videos[idx]
             ref = references[idx] if references is not None else None
             with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=low):

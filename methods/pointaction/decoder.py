@@ -202,8 +202,8 @@ def augment_points(points: torch.Tensor, cfg: DecoderConfig, gen: torch.Generato
     keep = torch.rand(b, t, n, generator=gen) >= torch.rand(b, t, 1, generator=gen) * cfg.point_dropout
     keep[..., 0] = True
     idx = torch.where(keep, torch.arange(n).expand(b, t, n), torch.zeros(b, t, n, dtype=torch.long))
-    out = torch.gather(points, 2, idx[..., None].expand(b, t, n, 3))
-    return out + torch.randn(out.shape, generator=gen) * cfg.jitter
+    out = torch.gather(points, 2, idx.to(points.device)[..., None].expand(b, t, n, 3))
+    return out + (torch.randn(out.shape, generator=gen) * cfg.jitter).to(points.device)
 
 
 def training_loss(model: PointActionDecoder, ddpm, batch: dict, gen: torch.Generator) -> torch.Tensor:
@@ -212,8 +212,8 @@ def training_loss(model: PointActionDecoder, ddpm, batch: dict, gen: torch.Gener
     actions = ((batch["actions"] - model.action_mean) / model.action_std).repeat(k, 1, 1)
     feats = model.encode(model.norm_inputs({n: batch[n] for n in cfg.inputs}, gen)).repeat(k, 1, 1)
     state = model.norm_state(batch["state"]).repeat(k, 1)
-    noise = torch.randn(actions.shape, generator=gen)
-    t = torch.randint(0, cfg.train_steps, (actions.shape[0],), generator=gen)
+    noise = torch.randn(actions.shape, generator=gen).to(actions.device)
+    t = torch.randint(0, cfg.train_steps, (actions.shape[0],), generator=gen).to(actions.device)
     noisy = ddpm.add_noise(actions, noise, t)
     return torch.nn.functional.mse_loss(model.denoise(noisy, t, feats, state), noise)
 
@@ -222,16 +222,19 @@ def training_loss(model: PointActionDecoder, ddpm, batch: dict, gen: torch.Gener
 def sample_actions(model: PointActionDecoder, ddim, inputs, state: torch.Tensor,
                    gen: torch.Generator) -> torch.Tensor:
     """DDIM, `infer_steps` steps: inputs ((B, T, N, 3) robot points, or a dict by input name) +
-    (B, S) first-frame state -> (B, T, D) actions."""
+    (B, S) first-frame state -> (B, T, D) actions, on the CPU. The inputs go to the model's device."""
     cfg = model.cfg
+    device = model.action_mean.device
     ddim.set_timesteps(cfg.infer_steps)
-    p, s = model.norm_inputs(inputs), model.norm_state(state)
+    inputs = {"robot": inputs} if isinstance(inputs, torch.Tensor) else inputs
+    p = model.norm_inputs({k: v.to(device) for k, v in inputs.items()})
+    s = model.norm_state(state.to(device))
     any_input = next(iter(p.values()))
-    x = torch.randn((any_input.shape[0], any_input.shape[1], cfg.action_dim), generator=gen)
+    x = torch.randn((any_input.shape[0], any_input.shape[1], cfg.action_dim), generator=gen).to(device)
     for t in ddim.timesteps:
-        eps = model(x, t.expand(x.shape[0]), p, s)
+        eps = model(x, t.expand(x.shape[0]).to(device), p, s)
         x = ddim.step(eps, t, x).prev_sample
-    return x * model.action_std + model.action_mean
+    return (x * model.action_std + model.action_mean).cpu()
 
 
 def save_decoder(model: PointActionDecoder, directory: Path) -> None:
@@ -293,9 +296,11 @@ def frame_inputs(frames: dict, inputs: tuple[str, ...], n_points: int, seed: int
     return out
 
 
-def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int = 16, seed: int = 0) -> list[float]:
-    """Fit normalisation on `data` (numpy arrays: "actions", "state" and each input), then train.
-    Returns the loss per step.
+def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int = 16, seed: int = 0,
+                  device: torch.device | None = None) -> list[float]:
+    """Fit normalisation on `data` (numpy arrays: "actions", "state" and each input), then train
+    on `device` (default: the model's; the draws come from a CPU generator whatever it is). Returns
+    the loss per step.
 
     Either one chunk per example ("actions" (N, chunk, D), "state" (N, S): the first frame's), or
     longer demo windows ("actions" (N, L, D) with L > chunk, "state" (N, L, S)): each draw then takes
@@ -309,7 +314,9 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
                          f"so state must be per step (N, L, S), got {data['state'].shape}")
     model.fit_normalisation(data["actions"], data["state"],
                             np.concatenate([p.reshape(-1, 3) for p in pts]) if pts else np.zeros((1, 3), np.float32))
-    tensors = {k: torch.as_tensor(v) for k, v in data.items()}
+    device = device or next(model.parameters()).device
+    model.to(device)
+    tensors = {k: torch.as_tensor(v).to(device) for k, v in data.items()}
     ddpm, _ = schedulers(cfg)
     # fused: one kernel for every parameter (the small decoder's step 6.3 -> 2.1 ms of ~106 ms on CPU).
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
@@ -321,10 +328,10 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
     model.train()
     with bf16_matmuls(model, enabled=cfg.train_dtype == "bfloat16"):
         for step in range(steps):
-            idx = torch.randint(0, n, (min(batch, n),), generator=gen)
+            idx = torch.randint(0, n, (min(batch, n),), generator=gen).to(device)
             draw = {k: v[idx] for k, v in tensors.items()}
             if windowed:
-                starts = torch.randint(0, length - cfg.chunk + 1, (len(idx),), generator=gen)
+                starts = torch.randint(0, length - cfg.chunk + 1, (len(idx),), generator=gen).to(device)
                 draw = _windows(draw, starts, cfg.chunk)
             loss = training_loss(model, ddpm, draw, gen)
             opt.zero_grad()
@@ -348,8 +355,8 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
 def _windows(draw: dict, start: torch.Tensor, chunk: int) -> dict:
     """Per example b, steps start[b] ... start[b] + chunk - 1 of every per-step array; the state of
     the window's first step."""
-    rows = torch.arange(len(start))[:, None]
-    steps = start[:, None] + torch.arange(chunk)
+    rows = torch.arange(len(start), device=start.device)[:, None]
+    steps = start[:, None] + torch.arange(chunk, device=start.device)
     out = {k: v[rows, steps] for k, v in draw.items() if k != "state"}
-    out["state"] = draw["state"][torch.arange(len(start)), start]
+    out["state"] = draw["state"][rows[:, 0], start]
     return out

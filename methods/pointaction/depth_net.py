@@ -66,6 +66,10 @@ class LearnedDepth:
         self.net = depth_unet(cfg)
         self._fitted = False
 
+    def to(self, device: torch.device) -> "LearnedDepth":
+        self.net.to(device)
+        return self
+
     def _check(self, rgb: np.ndarray) -> None:
         if rgb.ndim != 4 or rgb.shape[-1] != 3:
             raise ValueError(f"expected (N, H, W, 3) uint8 frames, got shape {rgb.shape}")
@@ -86,7 +90,8 @@ class LearnedDepth:
         if not (depth > 0).any():
             raise ValueError("depth has no valid pixels (all are 0 = no return)")
         gen = torch.Generator().manual_seed(seed)
-        x, y = _to_input(rgb), torch.as_tensor(depth)
+        dev = next(self.net.parameters()).device  # the draws stay on the CPU generator
+        x, y = _to_input(rgb).to(dev), torch.as_tensor(depth).to(dev)
         if not self._fitted:
             # Start the head at the training set's mean log depth: the net then only learns the layout.
             with torch.no_grad():
@@ -95,7 +100,7 @@ class LearnedDepth:
         losses = []
         self.net.train()
         for _ in range(steps):
-            idx = torch.randint(0, len(x), (min(batch, len(x)),), generator=gen)
+            idx = torch.randint(0, len(x), (min(batch, len(x)),), generator=gen).to(dev)
             loss = log_depth_loss(self.net(x[idx]), y[idx], self.cfg.si_weight)
             opt.zero_grad()
             loss.backward()
@@ -111,7 +116,8 @@ class LearnedDepth:
         rgb = np.asarray(rgb)
         self._check(rgb)
         self.net.eval()
-        return torch.exp(self.net(_to_input(rgb))).numpy().astype(np.float32)
+        x = _to_input(rgb).to(next(self.net.parameters()).device)
+        return torch.exp(self.net(x)).cpu().numpy().astype(np.float32)
 
     def save(self, directory: Path) -> None:
         save_checkpoint(self.net, self.cfg, directory, STEM)

@@ -37,6 +37,7 @@ import torch
 from harness.api import POLICY, WORLD_MODEL, ActionChunk, Method, Observation, Rollout4D, TaskSpec
 from harness.training import CACHE_VERSION
 from harness.units import short_hash
+from methods.common.device import device_name, resolve_device
 from methods.common.low_precision import resolve_precision
 from methods.pointaction import action_space
 from tasks.control import EE_CONTROL, STEPS_PER_CHUNK_STEP
@@ -206,6 +207,9 @@ class PointActionMethod(Method):
         budget = BUDGETS[cfg.model]
         timings: dict = {}
         loaded: list = []
+        device = resolve_device()  # $POINTACTION_DEVICE (methods/common/device.py)
+        # A part built on a GPU is another part (its rounding differs): keyed apart. CPU keys unchanged.
+        on_device = {} if device.type == "cpu" else {"device": device.type}
 
         def clips() -> list[dict]:
             # Read on first need only: most of a suite's units find every part they need already
@@ -223,7 +227,7 @@ class PointActionMethod(Method):
         def part(kind: str, spec: dict, build) -> Path:
             # The method's version is in the key: parts made by older code are never reused.
             key = short_hash({"kind": kind, "spec": spec, "demos": demos_id, "seed": request.seed,
-                              "cache": CACHE_VERSION, "version": self.version}, 12)
+                              "cache": CACHE_VERSION, "version": self.version, **on_device}, 12)
             folder = Path(request.cache) / f"{kind}-{key}"
             from harness.training import atomic_dir  # noqa: I001
 
@@ -236,7 +240,8 @@ class PointActionMethod(Method):
                     timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
                     (d / "made_from.json").write_text(json.dumps(
                         {"kind": kind, "spec": spec, "task": request.task, "demos": str(request.demos),
-                         "seed": request.seed, "train_s": timings[f"{kind}_s"]}, indent=2))
+                         "seed": request.seed, "device": device_name(device), "train_s": timings[f"{kind}_s"]},
+                        indent=2))
 
                 atomic_dir(folder, build_with_provenance)
             paths[kind] = str(folder.resolve())
@@ -246,16 +251,17 @@ class PointActionMethod(Method):
                                         "stride": cfg.stride})
         part("decoder", dec_spec, lambda d: _train_decoder(
             shared_demo_chunks(request.demos, cfg.frames + dec_spec.get("shifts", 0), cfg.stride)
-            if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log))
+            if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log, device))
         if v.source == "generated":
             wspec = resolved_precisions({**budget["world"], "text_encoder": cfg.text_encoder})
-            part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log))
+            part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log,
+                                                        device))
             if "robot" in v.inputs and cfg.segmenter == "learned":
                 part("segmenter", budget["segmenter"],
-                     lambda d: _train_segmenter(clips(), budget["segmenter"], request.seed, d, request.log))
+                     lambda d: _train_segmenter(clips(), budget["segmenter"], request.seed, d, request.log, device))
             if v.depth == "posthoc":
                 part("depth", budget["depth"], lambda d: _train_depth(clips(), budget["depth"], request.seed, d,
-                                                                       request.log))
+                                                                       request.log, device))
         Path(request.out).mkdir(parents=True, exist_ok=True)
         (Path(request.out) / "components.json").write_text(json.dumps(
             {"variant": cfg.variant, "parts": paths, "instruction": instruction}, indent=2))
@@ -266,16 +272,17 @@ class PointActionMethod(Method):
 
         meta = json.loads((Path(directory) / "components.json").read_text())
         parts = meta["parts"]
-        self.parts = {"decoder": load_decoder(Path(parts["decoder"]))}
+        device = resolve_device()
+        self.parts = {"decoder": load_decoder(Path(parts["decoder"])).to(device)}
         if "world" in parts:
             from methods.pointaction.world_model import PointWorldModel
 
-            self.parts["world"] = PointWorldModel.load(Path(parts["world"]))
+            self.parts["world"] = PointWorldModel.load(Path(parts["world"])).to(device)
             self.rollout_cache = Path(parts["world"]) / "rollouts"
         if "segmenter" in parts:
             from methods.pointaction.segmenter import LearnedSegmenter
 
-            self.parts["segmenter"] = LearnedSegmenter.load(Path(parts["segmenter"]))
+            self.parts["segmenter"] = LearnedSegmenter.load(Path(parts["segmenter"])).to(device)
         elif self.config.segmenter == "sam3" and self.variant.source == "generated":
             from methods.pointaction.segmenter import SAM3Segmenter
 
@@ -283,7 +290,7 @@ class PointActionMethod(Method):
         if "depth" in parts:
             from methods.pointaction.depth_net import LearnedDepth
 
-            self.parts["depth"] = LearnedDepth.load(Path(parts["depth"]))
+            self.parts["depth"] = LearnedDepth.load(Path(parts["depth"])).to(device)
 
     # -- acting ----------------------------------------------------------------------------
     def policy(self, task: TaskSpec, seed: int):
@@ -412,7 +419,8 @@ def _instruction(demos: Path) -> str:
     return str(pd.read_parquet(Path(demos) / "meta" / "tasks.parquet").index[0])
 
 
-def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log,
+                   device: torch.device = torch.device("cpu")) -> None:
     """`clips` are `spec["frames"] + spec.get("shifts", 0)` chunk steps long: with shifts, training
     draws windows of each demo that start up to `shifts` chunk steps in."""
     from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, frame_inputs, save_decoder,
@@ -436,7 +444,7 @@ def _train_decoder(clips: list[dict], spec: dict, seed: int, folder: Path, log) 
     torch.manual_seed(seed)
     model = PointActionDecoder(cfg)
     t = time.perf_counter()
-    losses = train_decoder(model, data, spec["steps"], spec["batch"], seed)
+    losses = train_decoder(model, data, spec["steps"], spec["batch"], seed, device=device)
     log(f"  decoder {cfg.inputs}: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params, {spec['steps']} "
         f"steps, loss {np.mean(losses[:20]):.3f} -> {np.mean(losses[-20:]):.3f}, {time.perf_counter() - t:.0f} s")
     save_decoder(model, folder)
@@ -452,13 +460,14 @@ def resolved_precisions(spec: dict) -> dict:
     return {k: resolve_precision(v, k) if k in PRECISION_KEYS else v for k, v in spec.items()}
 
 
-def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, folder: Path, log) -> None:
+def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, folder: Path, log,
+                 device: torch.device = torch.device("cpu")) -> None:
     from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
 
     over = {k: v for k, v in spec.items() if k != "preset"}
     # Seeded before the weights are made: otherwise their init is whatever a worker drew before.
     torch.manual_seed(seed)
-    wm = PointWorldModel(WorldModelConfig.preset(spec["preset"], **over))
+    wm = PointWorldModel(WorldModelConfig.preset(spec["preset"], **over)).to(device)
     rgb = np.stack([c["rgb"] for c in clips])
     xyz = np.stack([c["xyz"] for c in clips])
     wm.fit(rgb, xyz, [instruction] * len(clips), seed=seed, log=log,
@@ -466,11 +475,12 @@ def _train_world(clips: list[dict], instruction: str, spec: dict, seed: int, fol
     wm.save(folder)
 
 
-def _train_segmenter(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+def _train_segmenter(clips: list[dict], spec: dict, seed: int, folder: Path, log,
+                     device: torch.device = torch.device("cpu")) -> None:
     from methods.pointaction.segmenter import LearnedSegmenter, SegmenterConfig
 
     torch.manual_seed(seed)
-    seg = LearnedSegmenter(SegmenterConfig.preset(spec["preset"]))
+    seg = LearnedSegmenter(SegmenterConfig.preset(spec["preset"])).to(device)
     rgb = np.concatenate([c["rgb"] for c in clips])
     masks = np.concatenate([c["robot_mask"] for c in clips])
     losses = seg.fit(rgb, masks, steps=spec["steps"], seed=seed)
@@ -478,11 +488,12 @@ def _train_segmenter(clips: list[dict], spec: dict, seed: int, folder: Path, log
     seg.save(folder)
 
 
-def _train_depth(clips: list[dict], spec: dict, seed: int, folder: Path, log) -> None:
+def _train_depth(clips: list[dict], spec: dict, seed: int, folder: Path, log,
+                 device: torch.device = torch.device("cpu")) -> None:
     from methods.pointaction.depth_net import DepthNetConfig, LearnedDepth
 
     torch.manual_seed(seed)
-    net = LearnedDepth(DepthNetConfig.preset(spec["preset"]))
+    net = LearnedDepth(DepthNetConfig.preset(spec["preset"])).to(device)
     rgb = np.concatenate([c["rgb"] for c in clips])
     depth = np.concatenate([np.where(c["valid"], _depth_of(c), 0.0) for c in clips]).astype(np.float32)
     losses = net.fit(rgb, depth, steps=spec["steps"], seed=seed)

@@ -112,15 +112,20 @@ class LearnedSegmenter:
         self.cfg = cfg
         self.net = SegNet(cfg)
 
+    def to(self, device: torch.device) -> "LearnedSegmenter":
+        self.net.to(device)
+        return self
+
     def fit(self, rgb: np.ndarray, masks: np.ndarray, steps: int = 200, batch: int = 16, seed: int = 0) -> list[float]:
         """Binary cross-entropy + soft Dice on (N, H, W, 3) frames and (N, H, W) masks."""
         gen = torch.Generator().manual_seed(seed)
-        x, y = _to_input(rgb), torch.as_tensor(np.asarray(masks), dtype=torch.float32)
+        dev = next(self.net.parameters()).device  # the draws stay on the CPU generator
+        x, y = _to_input(rgb).to(dev), torch.as_tensor(np.asarray(masks), dtype=torch.float32).to(dev)
         opt = torch.optim.AdamW(self.net.parameters(), lr=self.cfg.lr)
         losses = []
         self.net.train()
         for _ in range(steps):
-            idx = torch.randint(0, len(x), (min(batch, len(x)),), generator=gen)
+            idx = torch.randint(0, len(x), (min(batch, len(x)),), generator=gen).to(dev)
             logits = self.net(x[idx])
             p = torch.sigmoid(logits)
             dice = 1 - (2 * (p * y[idx]).sum() + 1) / (p.sum() + y[idx].sum() + 1)
@@ -138,7 +143,7 @@ class LearnedSegmenter:
         k = 2 ** self.cfg.levels
         if h % k or w % k:
             raise ValueError(f"frames of {h}x{w} must be divisible by {k} for a {self.cfg.levels}-level segmenter")
-        return (self.net(_to_input(rgb)) > 0).numpy()
+        return (self.net(_to_input(rgb).to(next(self.net.parameters()).device)) > 0).cpu().numpy()
 
     def save(self, directory: Path) -> None:
         save_checkpoint(self.net, self.cfg, directory, "segmenter")

@@ -172,7 +172,9 @@ def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.T
     b, _, f = z_rgb.shape[:3]
     z = torch.cat([z_rgb, z_xyz], dim=-1)
     tau, is_hist = diffusion_forcing_levels(b, f, model.cfg.p_clean_history, gen, model.cfg.p_single_history)
-    eps = torch.randn(z.shape, generator=gen)
+    # Drawn on the (CPU) generator, then moved: the same draws on every device.
+    tau, is_hist = tau.to(z.device), is_hist.to(z.device)
+    eps = torch.randn(z.shape, generator=gen).to(z.device)
     tt = tau[:, None, :, None, None]
     noisy = (1 - tt) * z + tt * eps
     w = z_rgb.shape[-1]
@@ -197,7 +199,8 @@ def rgb_flow_matching_loss(backbone, z: torch.Tensor, text: torch.Tensor, gen: t
     through the plain backbone."""
     b, _, f, h, w = z.shape
     tau, is_hist = diffusion_forcing_levels(b, f, p_clean_history, gen, p_single_history)
-    eps = torch.randn(z.shape, generator=gen)
+    tau, is_hist = tau.to(z.device), is_hist.to(z.device)
+    eps = torch.randn(z.shape, generator=gen).to(z.device)
     tt = tau[:, None, :, None, None]
     p_t, p_h, p_w = backbone.config.patch_size
     timestep = (tau * 1000).repeat_interleave((h // p_h) * (w // p_w), dim=1)
@@ -234,12 +237,12 @@ def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch
     sched.set_timesteps(steps)
     b, c, _, h, w = first_rgb.shape
     first = torch.cat([first_rgb, first_xyz], dim=-1)
-    x = torch.randn((b, c, frames, h, 2 * w), generator=gen)
+    x = torch.randn((b, c, frames, h, 2 * w), generator=gen).to(first.device)
     x[:, :, :1] = first
     guided = cfg_scale != 1.0  # at scale 1 the guided velocity is the text branch's: skip the null one
     pred = model.cfg.prediction
     for t in sched.timesteps:
-        levels = torch.full((b, frames), float(t))
+        levels = torch.full((b, frames), float(t), device=x.device)
         levels[:, 0] = 0.0  # the history frame is clean
         if guided:
             both = model(torch.cat([x[..., :w]] * 2), torch.cat([x[..., w:]] * 2), torch.cat([levels] * 2),

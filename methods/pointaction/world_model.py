@@ -379,6 +379,16 @@ class PointWorldModel:
         self.background_origin: np.ndarray | None = None
         self.scene: np.ndarray | None = None  # xyz_reference "scene": the demos' median first frame (H, W, 3)
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.dit.parameters()).device
+
+    def to(self, device: torch.device) -> "PointWorldModel":
+        """The codec and the DiT onto `device` (numpy in, numpy out either way)."""
+        self.codec.to(device)
+        self.dit.to(device)
+        return self
+
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
         # Pixels without a depth return are NaN in the pointmap; the codec gets the box centre there.
@@ -387,7 +397,7 @@ class PointWorldModel:
     def _stat(self, name: str, z: torch.Tensor) -> torch.Tensor:
         """A latent statistic broadcastable onto latents z (N, C, F, h, w): per channel, or (latent_stats
         "position") per channel, latent frame and place for the first F frames."""
-        t = torch.tensor(self.stats[name], dtype=torch.float32)
+        t = torch.tensor(self.stats[name], dtype=torch.float32, device=z.device)
         if t.ndim == 1:
             return t[None, :, None, None, None]
         if t.shape[1] < z.shape[2] or t.shape[2:] != z.shape[3:]:
@@ -436,7 +446,7 @@ class PointWorldModel:
     def encode(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> normalised latents (N, C, F, h, w) each."""
         rgb_c, xyz_c = self._coded(rgb, xyz)
-        z_rgb, z_xyz = self.codec.encode(rgb_c), self.codec.encode(xyz_c)
+        z_rgb, z_xyz = self.codec.encode(rgb_c.to(self.device)), self.codec.encode(xyz_c.to(self.device))
         return ((z_rgb - self._stat("rgb_mean", z_rgb)) / self._stat("rgb_std", z_rgb),
                 (z_xyz - self._stat("xyz_mean", z_xyz)) / self._stat("xyz_std", z_xyz))
 
@@ -447,13 +457,15 @@ class PointWorldModel:
         With the (fixed) `camera`, later frames' points are put onto their pixels' viewing rays."""
         first_rgb = _video(rgb_to_unit(rgb0[:, None]))
         first = self._first_xyz(np.asarray(xyz0, np.float32))[:, None]
-        ref_rgb, ref_xyz = ((first_rgb[:, :, 0], _video(self._norm_xyz(first))[:, :, 0]) if self.cfg.codec_reference
-                            else (None, None))
-        rgb = self.codec.decode(z_rgb * self._stat("rgb_std", z_rgb) + self._stat("rgb_mean", z_rgb), ref_rgb)
+        dev = self.device
+        ref_rgb, ref_xyz = ((first_rgb[:, :, 0].to(dev), _video(self._norm_xyz(first))[:, :, 0].to(dev))
+                            if self.cfg.codec_reference else (None, None))
+        z_rgb, z_xyz = z_rgb.to(dev), z_xyz.to(dev)
+        rgb = self.codec.decode(z_rgb * self._stat("rgb_std", z_rgb) + self._stat("rgb_mean", z_rgb), ref_rgb).cpu()
         rgb = unreferenced(rgb, first_rgb)
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
         z_xyz = z_xyz * self._stat("xyz_std", z_xyz) + self._stat("xyz_mean", z_xyz)
-        change = self.codec.decode(z_xyz, ref_xyz)[:, :, 1:]
+        change = self.codec.decode(z_xyz, ref_xyz)[:, :, 1:].cpu()
         change = change.permute(0, 2, 3, 4, 1).numpy()
         shape = change.shape[2:4]
         origin, rays = camera_rays(camera, shape) if camera is not None else (None, None)
@@ -502,9 +514,9 @@ class PointWorldModel:
     def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print,
             cam2world: np.ndarray | None = None) -> dict:
         """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip; cam2world (N, 4, 4): each clip's
-        camera pose (ray-depth coding needs it; a fixed one gives the static background). Returns timings
-        (s) and losses."""
-        cfg, out = self.cfg, {}
+        camera pose (ray-depth coding needs it; a fixed one gives the static background). Trains on the
+        model's device (`to`). Returns timings (s) and losses."""
+        cfg, out, dev = self.cfg, {}, self.device
         gen = torch.Generator().manual_seed(seed)
         torch.manual_seed(seed)
         self.xyz_norm = fit_4dnex(xyz)
@@ -536,6 +548,7 @@ class PointWorldModel:
             except ValueError:
                 log("  the demos' camera moves: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
+        rgb_u, xyz_u = rgb_u.to(dev), xyz_u.to(dev)
         both = torch.cat([rgb_u, xyz_u])
         s = cfg.codec().temporal_factor
         starts = range(0, both.shape[2] - 2 * s, s)
@@ -551,13 +564,13 @@ class PointWorldModel:
         self.stats = latent_statistics(z_rgb, z_xyz, cfg.latent_stats)
         z_rgb = (z_rgb - self._stat("rgb_mean", z_rgb)) / self._stat("rgb_std", z_rgb)
         z_xyz = (z_xyz - self._stat("xyz_mean", z_xyz)) / self._stat("xyz_std", z_xyz)
-        text = self.text.encode(list(instructions))
-        null = self.text.null(len(instructions))
+        text = self.text.encode(list(instructions)).to(dev)
+        null = self.text.null(len(instructions)).to(dev)
 
         def batches():
             while True:
-                idx = torch.randint(0, len(z_rgb), (min(cfg.batch, len(z_rgb)),), generator=gen)
-                drop = (torch.rand(len(idx), generator=gen) < cfg.text_dropout)[:, None, None]
+                idx = torch.randint(0, len(z_rgb), (min(cfg.batch, len(z_rgb)),), generator=gen).to(dev)
+                drop = (torch.rand(len(idx), generator=gen) < cfg.text_dropout)[:, None, None].to(dev)
                 yield idx, torch.where(drop, null[idx], text[idx])
 
         # Stage 1: RGB only, plain backbone.
@@ -594,8 +607,9 @@ class PointWorldModel:
         s = self.codec.cfg.temporal_factor
         z_rgb, z_xyz = self.encode(rgb0[None, None], xyz0[None, None])
         gen = torch.Generator().manual_seed(seed)
-        text = self.text.encode([instruction])
-        lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text, self.text.null(1),
+        text = self.text.encode([instruction]).to(self.device)
+        lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text,
+                                        self.text.null(1).to(self.device),
                                         steps=self.cfg.sample_steps, cfg_scale=self.cfg.cfg_scale, gen=gen)
         rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], xyz0[None], camera)
         return rgb[0], xyz[0]
