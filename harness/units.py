@@ -57,8 +57,20 @@ def _same_kind(default: Any, value: Any) -> bool:
     return isinstance(value, type(default))
 
 
+# Field metadata for a config field added after results were logged: at its default it is left out of
+# the config dict (so of every unit id and config hash, which then stay what they were), any other value
+# is in it. `dataclasses.field(default=..., metadata={OMIT_AT_DEFAULT: True})`.
+OMIT_AT_DEFAULT = "omit_at_default"
+
+
 def config_dict(config: Any) -> dict:
-    return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else {}
+    if not dataclasses.is_dataclass(config):
+        return {}
+    out = dataclasses.asdict(config)
+    for f in dataclasses.fields(config):
+        if f.metadata.get(OMIT_AT_DEFAULT) and out[f.name] == f.default:
+            del out[f.name]
+    return out
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,9 @@ class WanVAECodec(nn.Module):
         return (z - self.mean) / self.std
 
     @torch.no_grad()
-    def decode(self, latents: torch.Tensor) -> torch.Tensor:
+    def decode(self, latents: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+        if reference is not None:
+            raise ValueError("the Wan VAE decodes from latents alone; decode(latents)")
         return self.vae.decode(latents * self.std + self.mean).sample.clamp(-1, 1)
 
 

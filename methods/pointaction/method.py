@@ -28,7 +28,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,7 @@ import torch
 
 from harness.api import POLICY, WORLD_MODEL, ActionChunk, Method, Observation, Rollout4D, TaskSpec
 from harness.training import CACHE_VERSION
-from harness.units import short_hash
+from harness.units import OMIT_AT_DEFAULT, short_hash
 from methods.common.device import device_name, resolve_device
 from methods.common.low_precision import resolve_precision
 from methods.pointaction import action_space
@@ -60,6 +60,12 @@ VARIANTS = {
     "xyz-robot": Variant(("robot",)),
     "oracle-4d": Variant(("robot",), source="oracle"),
 }
+
+# The world-model settings a pretrained Wan folder needs (PointActionConfig.pretrained), over the budget's:
+# its VAE codes absolute frames (as 4DNeX feeds it), its transformer predicts velocity at its own size, and
+# it is the RGB-pretrained model already (LVP's role), so stage 1 is skipped.
+PRETRAINED_WORLD = dict(xyz_coding="absolute", xyz_reference="first", dit_prediction="velocity", dit="",
+                        rgb_steps=0, codec_reference=False)
 
 # Component sizes and training budgets per profile size.
 BUDGETS = {
@@ -146,6 +152,10 @@ class PointActionConfig:
     stride: int = STEPS_PER_CHUNK_STEP
     segmenter: str = "learned"  # "learned" (stand-in for SAM 3) | "sam3" (where its weights exist)
     text_encoder: str = "hashed"
+    # A diffusers-format Wan 2.1 / LVP folder to fine-tune the world model from (WorldModelConfig.pretrained,
+    # with PRETRAINED_WORLD's settings); "": the world model is built and trained here. At "" it is left out
+    # of unit ids, which stay what they were before the field existed.
+    pretrained: str = field(default="", metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -160,6 +170,9 @@ class PointActionConfig:
             raise ValueError(f"replan_every {self.replan_every}: 0 (open loop) or 1..{self.frames} chunk steps")
         if self.segmenter not in ("learned", "sam3"):
             raise ValueError(f"segmenter {self.segmenter!r}: 'learned' or 'sam3'")
+        if self.pretrained and not Path(self.pretrained).is_dir():
+            raise ValueError(f"pointaction pretrained {self.pretrained!r}: no such folder; give a diffusers-format "
+                             "Wan 2.1 / LVP folder (transformer/, vae/), or '' to train the world model here")
 
 
 class PointActionMethod(Method):
@@ -224,10 +237,10 @@ class PointActionMethod(Method):
         demos_id = Path(request.demos).name
         paths = {}
 
-        def part(kind: str, spec: dict, build) -> Path:
+        def part(kind: str, spec: dict, build, extra: dict | None = None) -> Path:
             # The method's version is in the key: parts made by older code are never reused.
             key = short_hash({"kind": kind, "spec": spec, "demos": demos_id, "seed": request.seed,
-                              "cache": CACHE_VERSION, "version": self.version, **on_device}, 12)
+                              "cache": CACHE_VERSION, "version": self.version, **on_device, **(extra or {})}, 12)
             folder = Path(request.cache) / f"{kind}-{key}"
             from harness.training import atomic_dir  # noqa: I001
 
@@ -254,8 +267,14 @@ class PointActionMethod(Method):
             if dec_spec.get("shifts") else clips(), dec_spec, request.seed, d, request.log, device))
         if v.source == "generated":
             wspec = resolved_precisions({**budget["world"], "text_encoder": cfg.text_encoder})
+            base = {}
+            if cfg.pretrained:
+                from methods.pointaction.world_model import pretrained_fingerprint
+
+                wspec = {**wspec, **PRETRAINED_WORLD, "pretrained": str(Path(cfg.pretrained).resolve())}
+                base = {"pretrained_fingerprint": pretrained_fingerprint(wspec["pretrained"])}  # the folder's content
             part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log,
-                                                        device))
+                                                        device), base)
             if "robot" in v.inputs and cfg.segmenter == "learned":
                 part("segmenter", budget["segmenter"],
                      lambda d: _train_segmenter(clips(), budget["segmenter"], request.seed, d, request.log, device))

@@ -18,7 +18,8 @@ Decoding adds the changes back onto the true first frame. What does not move (th
 to the horizon, the unmoved parts of the robot) then costs the codec nothing. Why not absolute XYZ:
 a simulator camera sees the floor out to ~12 m, so the 4DNeX box is ~11 m wide and a codec error of
 1 % of it is 11 cm; coding absolute XYZ left every pixel 10-25 cm off, far worse than repeating the
-first frame. The Wan VAE path (real checkpoints) codes absolute frames, as 4DNeX does.
+first frame. The Wan VAE path (real checkpoints: `pretrained`) codes absolute frames, as 4DNeX does
+(xyz_coding "absolute").
 
 XYZ stays in the world frame: the simulator cameras are static, so the first camera's frame (4DNeX's
 choice) is a fixed rigid transform of it, and the decoder reads world-frame points directly.
@@ -35,7 +36,7 @@ import numpy as np
 import torch
 
 from methods.common.checkpoint import load_weights, preset, save_checkpoint
-from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig
+from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig, WanVAECodec
 from methods.common.low_precision import bf16_matmuls
 from methods.pointaction.text_encoder import make_text_encoder
 from methods.pointaction.video_model import (PREDICTIONS, JointVideoDiT, VideoModelConfig, add_lora,
@@ -66,7 +67,10 @@ WM_PRESETS = {
 # largest there is; there a code error of 0.01 is about a metre (change) or a third of the depth
 # (ray-depth), and AbsRel charges it relative to the arm's 0.5 m. Linear in log depth, the same code
 # error is the same fraction of every depth.
-XYZ_CODINGS = ("change", "ray-depth", "log-depth")
+# "absolute" codes every frame as it is, RGB in [-1, 1] and XYZ normalised into the 4DNeX box, as 4DNeX
+# feeds the Wan VAE: what a pretrained Wan VAE was trained on (the referenced codings above are the
+# light codec's, which learns them here). A pretrained world model (`pretrained`) needs it.
+XYZ_CODINGS = ("change", "ray-depth", "log-depth", "absolute")
 
 # What "change" coding measures later XYZ frames from: "first", the clip's own first frame (what does
 # not move costs nothing); "scene", the demos' per-pixel median first frame from their fixed camera, so
@@ -96,6 +100,34 @@ def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> di
         out[f"{name}_mean"] = (mean if kind == "position" else mean.flatten()).tolist()
         out[f"{name}_std"] = (z - mean).std(dims).clamp_min(1e-3).tolist()
     return out
+
+
+def _pretrained_file(path: str, sub: str) -> Path:
+    f = Path(path) / sub / "config.json"
+    if not f.is_file():
+        raise ValueError(f"world model pretrained {path!r}: no {sub}/config.json there; give a diffusers-format "
+                         "Wan 2.1 / LVP folder (transformer/, vae/)")
+    return f
+
+
+def pretrained_video_config(path: str, **overrides) -> VideoModelConfig:
+    """The DiT sizes of a pretrained Wan transformer (its config.json), as a VideoModelConfig."""
+    c = json.loads(_pretrained_file(path, "transformer").read_text())
+    if c.get("in_channels") != c.get("out_channels") or tuple(c.get("patch_size", ())) != (1, 2, 2):
+        raise ValueError(f"world model pretrained {path!r}: the transformer has in_channels {c.get('in_channels')}, "
+                         f"out_channels {c.get('out_channels')}, patch_size {c.get('patch_size')}; the joint model "
+                         "needs a text-to-video Wan transformer (equal channels, patch (1, 2, 2))")
+    return VideoModelConfig(model="pretrained", latent_channels=c["in_channels"], heads=c["num_attention_heads"],
+                            head_dim=c["attention_head_dim"], layers=c["num_layers"], ffn_dim=c["ffn_dim"],
+                            text_dim=c["text_dim"], freq_dim=c["freq_dim"], **overrides)
+
+
+def pretrained_fingerprint(path: str) -> str:
+    """Of a pretrained folder's transformer and VAE configs: what a checkpoint fine-tuned from it checks."""
+    import hashlib
+
+    text = "".join(_pretrained_file(path, sub).read_text() for sub in ("transformer", "vae"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -153,6 +185,12 @@ class WorldModelConfig:
     text_dropout: float = 0.1
     text_encoder: str = "hashed"  # "umt5" with text_encoder_path: Wan's real text encoder
     text_encoder_path: str = ""
+    # A diffusers-format Wan 2.1 / LVP folder (transformer/ and vae/; text_encoder/ + tokenizer/ for
+    # text_encoder "umt5", which then defaults to it): the DiT starts from its transformer, whose sizes
+    # come from the checkpoint (not `model` / `dit`), and the codec is its VAE, frozen (codec_* unused).
+    # Stage 1 runs only if rgb_steps > 0: the checkpoint is the RGB-pretrained model (LVP's role).
+    # "": everything is built and trained here.
+    pretrained: str = ""
 
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
@@ -185,12 +223,24 @@ class WorldModelConfig:
         if not 0 <= self.background_snap < 1:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
+        if self.pretrained:
+            wrong = {k: v for k, v in (("xyz_coding", self.xyz_coding), ("dit_prediction", self.dit_prediction),
+                                       ("codec_reference", self.codec_reference))
+                     if v != {"xyz_coding": "absolute", "dit_prediction": "velocity", "codec_reference": False}[k]}
+            if wrong:
+                raise ValueError(f"world model pretrained {self.pretrained!r}: a Wan checkpoint's VAE codes absolute "
+                                 f"frames from latents alone and its transformer predicts velocity, so set "
+                                 f"xyz_coding 'absolute', dit_prediction 'velocity', codec_reference false "
+                                 f"(given: {wrong})")
 
     @classmethod
     def preset(cls, model: str, **overrides) -> "WorldModelConfig":
         return preset(cls, WM_PRESETS, model, **overrides)
 
     def video(self) -> VideoModelConfig:
+        if self.pretrained:
+            return pretrained_video_config(self.pretrained, prediction=self.dit_prediction,
+                                           p_single_history=self.single_history)
         return VideoModelConfig.preset(self.dit or self.model, latent_channels=self.latent_channels,
                                        prediction=self.dit_prediction, p_single_history=self.single_history)
 
@@ -364,12 +414,21 @@ class PointWorldModel:
 
     def __init__(self, cfg: WorldModelConfig = WorldModelConfig()) -> None:
         self.cfg = cfg
-        self.codec = LightCodec(cfg.codec())
-        self.dit = JointVideoDiT(cfg.video(), make_backbone(cfg.video()))
-        self.text = make_text_encoder(cfg.text_encoder, cfg.video().text_dim, cfg.text_encoder_path or None)
+        vcfg = cfg.video()
+        if cfg.pretrained:
+            self.codec = WanVAECodec.from_pretrained(cfg.pretrained)
+            if self.codec.latent_channels != vcfg.latent_channels:
+                raise ValueError(f"world model pretrained {cfg.pretrained!r}: its VAE has {self.codec.latent_channels} "
+                                 f"latent channels, its transformer {vcfg.latent_channels}")
+            self.dit = JointVideoDiT.from_pretrained(cfg.pretrained, vcfg)
+        else:
+            self.codec = LightCodec(cfg.codec())
+            self.dit = JointVideoDiT(vcfg, make_backbone(vcfg))
+        text_path = cfg.text_encoder_path or (cfg.pretrained if cfg.text_encoder == "umt5" else "")
+        self.text = make_text_encoder(cfg.text_encoder, vcfg.text_dim, text_path or None)
         self.xyz_norm: XYZNorm | None = None
-        self.stats = {"rgb_mean": [0.0] * cfg.latent_channels, "rgb_std": [1.0] * cfg.latent_channels,
-                      "xyz_mean": [0.0] * cfg.latent_channels, "xyz_std": [1.0] * cfg.latent_channels}
+        c = self.codec.latent_channels
+        self.stats = {"rgb_mean": [0.0] * c, "rgb_std": [1.0] * c, "xyz_mean": [0.0] * c, "xyz_std": [1.0] * c}
         self.lora = False
         self.motion_scale = 0.01  # the largest coded XYZ change (fit_motion_scale): metres, or log depth ratio
         self.origin: np.ndarray | None = None  # ray-depth coding: the fixed camera's centre, world frame
@@ -388,6 +447,24 @@ class PointWorldModel:
         self.codec.to(device)
         self.dit.to(device)
         return self
+
+    def _adapters(self) -> dict[str, torch.Tensor]:
+        """What stage 2 trains: the LoRA adapters and the modality embedding."""
+        return {n: p for n, p in self.dit.named_parameters() if "lora_" in n or n.endswith(".modality")}
+
+    def _load_adapters(self, path: Path) -> None:
+        from safetensors.torch import load_file
+
+        state, want = load_file(str(path)), self._adapters()
+        problems = [f"missing {n}" for n in sorted(set(want) - set(state))]
+        problems += [f"unexpected {n}" for n in sorted(set(state) - set(want))]
+        problems += [f"{n}: checkpoint {tuple(state[n].shape)} vs model {tuple(p.shape)}"
+                     for n, p in want.items() if n in state and state[n].shape != p.shape]
+        if problems:
+            raise ValueError(f"{path}: adapters do not match the model: " + "; ".join(problems))
+        with torch.no_grad():
+            for n, p in want.items():
+                p.copy_(state[n])
 
     # -- latents ---------------------------------------------------------------------------
     def _norm_xyz(self, xyz: np.ndarray) -> np.ndarray:
@@ -422,8 +499,10 @@ class PointWorldModel:
 
     def _coded(self, rgb: np.ndarray, xyz: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, T, H, W, 3) uint8 RGB and world XYZ -> (N, 3, T, H, W) each as the codec sees them."""
-        rgb_c = referenced(_video(rgb_to_unit(rgb)))
         xyz = np.asarray(xyz, np.float32)
+        if self.cfg.xyz_coding == "absolute":
+            return _video(rgb_to_unit(rgb)), _video(self._norm_xyz(xyz))
+        rgb_c = referenced(_video(rgb_to_unit(rgb)))
         if self.cfg.xyz_coding == "ray-depth":
             # One channel of information; repeated on the codec's three (its XYZ path is 3-channel for the
             # absolute first frame and the Wan VAE), and the three decoded copies are averaged.
@@ -462,14 +541,20 @@ class PointWorldModel:
                             if self.cfg.codec_reference else (None, None))
         z_rgb, z_xyz = z_rgb.to(dev), z_xyz.to(dev)
         rgb = self.codec.decode(z_rgb * self._stat("rgb_std", z_rgb) + self._stat("rgb_mean", z_rgb), ref_rgb).cpu()
-        rgb = unreferenced(rgb, first_rgb)
+        absolute = self.cfg.xyz_coding == "absolute"
+        # Frame 0 is the given one exactly, however it is coded (the rollout was conditioned on it).
+        rgb = torch.cat([first_rgb, rgb[:, :, 1:]], dim=2) if absolute else unreferenced(rgb, first_rgb)
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
         z_xyz = z_xyz * self._stat("xyz_std", z_xyz) + self._stat("xyz_mean", z_xyz)
         change = self.codec.decode(z_xyz, ref_xyz)[:, :, 1:].cpu()
         change = change.permute(0, 2, 3, 4, 1).numpy()
         shape = change.shape[2:4]
         origin, rays = camera_rays(camera, shape) if camera is not None else (None, None)
-        if self.cfg.xyz_coding == "ray-depth":
+        if absolute:  # "change" holds the later frames themselves, 4DNeX-normalised
+            later = self.xyz_norm.invert(change)
+            if camera is not None:
+                later = onto_rays(later, origin, rays)
+        elif self.cfg.xyz_coding == "ray-depth":
             if camera is None:
                 raise ValueError("world model with xyz_coding 'ray-depth' decodes along the camera's rays: "
                                  "pass camera= (the observation's CameraSpec)")
@@ -527,6 +612,8 @@ class PointWorldModel:
                 raise ValueError("world model xyz_coding 'ray-depth': fit needs cam2world= (the clips' camera poses)")
             self.origin = fixed_camera_origin(cam2world)
             self.motion_scale = moving_scale(log_depth_ratio(xyz, self.origin))
+        elif cfg.xyz_coding == "absolute":
+            self.scene, self.motion_scale = None, 1.0  # nothing is coded relative to anything
         elif cfg.xyz_coding == "log-depth":
             if cam2world is None:
                 raise ValueError("world model xyz_coding 'log-depth': fit needs cam2world= (the clips' camera poses)")
@@ -549,16 +636,20 @@ class PointWorldModel:
                 log("  the demos' camera moves: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
         rgb_u, xyz_u = rgb_u.to(dev), xyz_u.to(dev)
-        both = torch.cat([rgb_u, xyz_u])
-        s = cfg.codec().temporal_factor
-        starts = range(0, both.shape[2] - 2 * s, s)
-        windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in starts], 1).flatten(0, 1)
-        # Each window's reference is its clip's frame 0 (as coded: absolute, not a change).
-        refs = both[:, :, 0].repeat_interleave(len(starts), 0) if cfg.codec_reference else None
-        losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed, references=refs)
-        out["codec_s"], out["codec_loss"] = time.perf_counter() - t0, [losses[0], float(np.mean(losses[-10:]))]
-        log(f"  codec: {cfg.codec_steps} steps, recon {cfg.codec_loss} {losses[0]:.4f} -> {out['codec_loss'][1]:.4f}, "
-            f"{out['codec_s']:.0f} s")
+        if cfg.pretrained:
+            out["codec_s"], out["codec_loss"] = 0.0, []
+            log(f"  codec: the Wan VAE of {cfg.pretrained}, frozen")
+        else:
+            both = torch.cat([rgb_u, xyz_u])
+            s = self.codec.temporal_factor
+            starts = range(0, both.shape[2] - 2 * s, s)
+            windows = torch.stack([both[:, :, k:k + 1 + 2 * s] for k in starts], 1).flatten(0, 1)
+            # Each window's reference is its clip's frame 0 (as coded: absolute, not a change).
+            refs = both[:, :, 0].repeat_interleave(len(starts), 0) if cfg.codec_reference else None
+            losses = self.codec.fit(windows, steps=cfg.codec_steps, batch=8, seed=seed, references=refs)
+            out["codec_s"], out["codec_loss"] = time.perf_counter() - t0, [losses[0], float(np.mean(losses[-10:]))]
+            log(f"  codec: {cfg.codec_steps} steps, recon {cfg.codec_loss} {losses[0]:.4f} -> "
+                f"{out['codec_loss'][1]:.4f}, {out['codec_s']:.0f} s")
         with torch.no_grad():
             z_rgb, z_xyz = self.codec.encode(rgb_u), self.codec.encode(xyz_u)
         self.stats = latent_statistics(z_rgb, z_xyz, cfg.latent_stats)
@@ -604,7 +695,7 @@ class PointWorldModel:
                  camera=None):
         """First frame (H, W, 3) uint8 + world XYZ -> (frames, H, W, 3) uint8 RGB and world XYZ. `camera`
         (the observation's, fixed): generated points are put onto its pixels' viewing rays."""
-        s = self.codec.cfg.temporal_factor
+        s = self.codec.temporal_factor
         z_rgb, z_xyz = self.encode(rgb0[None, None], xyz0[None, None])
         gen = torch.Generator().manual_seed(seed)
         text = self.text.encode([instruction]).to(self.device)
@@ -617,8 +708,19 @@ class PointWorldModel:
     # -- checkpoints -----------------------------------------------------------------------
     def save(self, directory: Path) -> None:
         directory = Path(directory)
-        self.codec.save(directory)
-        save_checkpoint(self.dit, self.cfg.video(), directory, "video_model")
+        # From a pretrained folder the codec is its VAE and, unless stage 1 retrained the backbone, the DiT
+        # is its transformer plus what trained here: only that is saved (a 14B base is not copied).
+        adapters_only = bool(self.cfg.pretrained) and self.cfg.rgb_steps == 0
+        if not self.cfg.pretrained:
+            self.codec.save(directory)
+        if adapters_only:
+            from safetensors.torch import save_file as save_tensors
+
+            directory.mkdir(parents=True, exist_ok=True)
+            save_tensors({n: p.detach().cpu().contiguous() for n, p in self._adapters().items()},
+                         str(directory / "video_model_adapters.safetensors"))
+        else:
+            save_checkpoint(self.dit, self.cfg.video(), directory, "video_model")
         from safetensors.numpy import save_file
 
         if self.scene is not None:
@@ -631,6 +733,8 @@ class PointWorldModel:
         n = self.xyz_norm
         (directory / "world_model.json").write_text(json.dumps({
             "config": asdict(self.cfg), "lora": self.lora, "latent_stats": self.stats,
+            "dit_weights": "adapters" if adapters_only else "full",
+            "pretrained_fingerprint": pretrained_fingerprint(self.cfg.pretrained) if self.cfg.pretrained else None,
             "motion_scale": self.motion_scale,
             "origin": None if self.origin is None else self.origin.tolist(),
             "xyz_norm": {"low": n.low.tolist(), "high": n.high.tolist(), "centre": n.centre.tolist(),
@@ -640,12 +744,22 @@ class PointWorldModel:
     def load(cls, directory: Path) -> "PointWorldModel":
         directory = Path(directory)
         meta = json.loads((directory / "world_model.json").read_text())
-        wm = cls(WorldModelConfig(**meta["config"]))
-        wm.codec = LightCodec.load(directory)
+        wm = cls(WorldModelConfig(**meta["config"]))  # from a pretrained folder: its VAE and transformer
+        if wm.cfg.pretrained:
+            have = pretrained_fingerprint(wm.cfg.pretrained)
+            if have != meta.get("pretrained_fingerprint"):
+                raise ValueError(f"{directory}: fine-tuned from a pretrained folder whose configs had fingerprint "
+                                 f"{meta.get('pretrained_fingerprint')}, but {wm.cfg.pretrained} now has {have}; "
+                                 "point `pretrained` at the checkpoint it was trained from")
+        else:
+            wm.codec = LightCodec.load(directory)
         if meta["lora"]:
             add_lora(wm.dit, rank=wm.cfg.lora_rank, alpha=max(1, wm.cfg.lora_rank // 2))
             wm.lora = True
-        load_weights(wm.dit, directory, "video_model")
+        if meta.get("dit_weights") == "adapters":
+            wm._load_adapters(directory / "video_model_adapters.safetensors")
+        else:
+            load_weights(wm.dit, directory, "video_model")
         wm.dit.eval()
         n = meta["xyz_norm"]
         wm.xyz_norm = XYZNorm(np.array(n["low"]), np.array(n["high"]), np.array(n["centre"]), float(n["scale"]))
