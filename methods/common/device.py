@@ -2,9 +2,10 @@
 
 The CPU profiles run on the CPU; the paper profile is a GPU's job. A run picks the device through the
 environment (`POINTACTION_DEVICE`: "cpu", the default, "cuda", "cuda:N" or "auto"), not through the
-method's config: a config field would change every unit id, and the device changes results only by
-rounding, as another CPU does. It is recorded instead: in the run manifest's provenance (the
-variable) and in each part's made_from.json, and a part built on a GPU has its own cache key.
+method's config: like the CPU a run is on, the device changes results only by rounding, so it is not
+part of what a unit is (its id), as lm-evaluation-harness's --device is not. It is recorded instead:
+in the run manifest's provenance (the variable, the GPUs) and in each part's made_from.json, and a part
+built on a GPU has its own cache key.
 
 Random draws stay on CPU generators and are moved to the device afterwards, so a seed draws the same
 numbers on every device and the CPU path is the one it always was.
