@@ -6,7 +6,9 @@ session that is lent one; nothing depends on it.
 
 Per part, at the `--size` preset (paper: the paper's decoder, a Wan 2.1 14B-shaped DiT with LoRA rank 128,
 128 x 128 frames): parameters, seconds per training step (after one warm-up step), one inference pass,
-and the device's peak memory. Inputs are random at the part's training shapes (a step's cost does not
+and the device's peak memory. `world` and `pretrained` run the whole world model (fit, then generate)
+on the device at the tiny size, with the light codec and from a tiny random Wan folder: the method's own
+path, whatever `--size`. Inputs are random at the part's training shapes (a step's cost does not
 depend on the values); the training code is the method's own (train_decoder, LightCodec.fit, the
 LoRA stage's flow-matching loss, the segmenter's and depth network's fit), on the device given.
 
@@ -202,7 +204,58 @@ def check_depth(size: str, steps: int, device: torch.device) -> dict:
             "predict_s": round(time.perf_counter() - t, 3), "depth_shape": list(out.shape)}
 
 
-PARTS = ("decoder", "codec", "segmenter", "depth", "dit")  # the DiT last: it needs the most memory
+def _random_clips(n: int, px: int, frames: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    return (rng.integers(0, 255, (n, frames, px, px, 3)).astype(np.uint8),
+            rng.normal(size=(n, frames, px, px, 3)).astype(np.float32))
+
+
+def _world_round(wm, device: torch.device) -> dict:
+    """PointWorldModel.fit, then generate, on the device: the method's own path through the world model
+    (codec, both DiT stages, latent statistics, sampling, decoding to numpy)."""
+    rgb, xyz = _random_clips(3, 32)
+    wm.to(device)
+    t = time.perf_counter()
+    out = wm.fit(rgb, xyz, ["lift the cube"] * 3, log=lambda m: None)
+    _sync(device)
+    fit_s = time.perf_counter() - t
+    r, x = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0)
+    return {"fit_s": round(fit_s, 2), "joint_loss": [round(v, 4) for v in out["joint_loss"]],
+            "frames": list(r.shape), "first_frame_kept": bool(np.array_equal(r[0], rgb[0, 0])),
+            "finite": bool(np.isfinite(x).all())}
+
+
+def check_world(size: str, steps: int, device: torch.device) -> dict:
+    """The whole world model at the tiny size, light codec (the code path, not the paper's scale)."""
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+
+    torch.manual_seed(0)
+    return _world_round(PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=steps, rgb_steps=steps,
+                                                                 joint_steps=steps, spatial_factor=8)), device)
+
+
+def check_pretrained(size: str, steps: int, device: torch.device) -> dict:
+    """The whole world model from a pretrained Wan folder (a tiny random one, saved by diffusers here):
+    the path a real Wan 2.1 / LVP checkpoint takes."""
+    import tempfile
+
+    from diffusers import WanTransformer3DModel
+
+    from methods.common.codec import WanVAECodec
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+
+    with tempfile.TemporaryDirectory() as folder:
+        torch.manual_seed(0)
+        WanVAECodec.tiny(z_dim=4).vae.save_pretrained(Path(folder) / "vae")
+        WanTransformer3DModel(patch_size=(1, 2, 2), num_attention_heads=2, attention_head_dim=16, in_channels=4,
+                              out_channels=4, text_dim=32, freq_dim=32, ffn_dim=64, num_layers=2).save_pretrained(
+            Path(folder) / "transformer")
+        cfg = WorldModelConfig.preset("tiny", pretrained=folder, xyz_coding="absolute", rgb_steps=0, joint_steps=steps)
+        return _world_round(PointWorldModel(cfg), device)
+
+
+# The DiT last: it needs the most memory.
+PARTS = ("decoder", "codec", "segmenter", "depth", "world", "pretrained", "dit")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -220,6 +273,7 @@ def main(argv: list[str] | None = None) -> dict:
     device = resolve_device(args.device)
     report = {"size": args.size, "device": device_name(device), "torch": torch.__version__, "parts": {}}
     checks = {"decoder": check_decoder, "codec": check_codec, "segmenter": check_segmenter, "depth": check_depth,
+              "world": check_world, "pretrained": check_pretrained,
               "dit": lambda s, k, d: check_dit(s, k, d, args.sample_steps)}
     for name in args.parts:
         _reset_peak(device)

@@ -49,13 +49,15 @@ def test_paper_gpu_check_runs_every_part_at_the_tiny_size_on_the_cpu(tmp_path):
     report = _check_module().main(["--size", "tiny", "--device", "cpu", "--steps", "1", "--out", str(out)])
     assert json.loads(out.read_text()) == report
     parts = report["parts"]
-    assert set(parts) == {"decoder", "codec", "segmenter", "depth", "dit"}
+    assert set(parts) == {"decoder", "codec", "segmenter", "depth", "world", "pretrained", "dit"}
     failed = {k: v.get("error") for k, v in parts.items() if not v["ok"]}
     assert not failed, failed
     assert parts["decoder"]["sample_shape"] == [1, 49, 10] and parts["decoder"]["finite"]
     assert parts["codec"]["decoded_shape"] == [1, 3, 49, 64, 64]
     assert parts["dit"]["finite"] and parts["dit"]["lora_params_m"] > 0
-    assert all(v["train_step_s"] > 0 for k, v in parts.items() if k not in ("dit",))
+    assert all(v["train_step_s"] > 0 for k, v in parts.items() if k in ("decoder", "codec", "segmenter", "depth"))
+    for whole in ("world", "pretrained"):  # fit then generate, through the method's world model
+        assert parts[whole]["first_frame_kept"] and parts[whole]["finite"] and parts[whole]["frames"] == [9, 32, 32, 3]
 
 
 def test_paper_gpu_check_records_a_failing_part_and_goes_on(tmp_path, monkeypatch):
