@@ -239,17 +239,10 @@ def check_pretrained(size: str, steps: int, device: torch.device) -> dict:
     the path a real Wan 2.1 / LVP checkpoint takes."""
     import tempfile
 
-    from diffusers import WanTransformer3DModel
-
-    from methods.common.codec import WanVAECodec
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, save_tiny_pretrained
 
     with tempfile.TemporaryDirectory() as folder:
-        torch.manual_seed(0)
-        WanVAECodec.tiny(z_dim=4).vae.save_pretrained(Path(folder) / "vae")
-        WanTransformer3DModel(patch_size=(1, 2, 2), num_attention_heads=2, attention_head_dim=16, in_channels=4,
-                              out_channels=4, text_dim=32, freq_dim=32, ffn_dim=64, num_layers=2).save_pretrained(
-            Path(folder) / "transformer")
+        save_tiny_pretrained(Path(folder))
         cfg = WorldModelConfig.preset("tiny", pretrained=folder, xyz_coding="absolute", rgb_steps=0, joint_steps=steps)
         return _world_round(PointWorldModel(cfg), device)
 

@@ -12,17 +12,9 @@ import torch
 
 @pytest.fixture(scope="module")
 def wan_folder(tmp_path_factory):
-    from diffusers import WanTransformer3DModel
+    from methods.pointaction.world_model import save_tiny_pretrained
 
-    from methods.common.codec import WanVAECodec
-
-    root = tmp_path_factory.mktemp("wan")
-    torch.manual_seed(0)
-    WanVAECodec.tiny(z_dim=4).vae.save_pretrained(root / "vae")
-    WanTransformer3DModel(patch_size=(1, 2, 2), num_attention_heads=2, attention_head_dim=16, in_channels=4,
-                          out_channels=4, text_dim=32, freq_dim=32, ffn_dim=64, num_layers=2).save_pretrained(
-        root / "transformer")
-    return root
+    return save_tiny_pretrained(tmp_path_factory.mktemp("wan"))
 
 
 def _clips():

@@ -226,8 +226,7 @@ def sample_actions(model: PointActionDecoder, ddim, inputs, state: torch.Tensor,
     cfg = model.cfg
     device = model.action_mean.device
     ddim.set_timesteps(cfg.infer_steps)
-    inputs = {"robot": inputs} if isinstance(inputs, torch.Tensor) else inputs
-    p = model.norm_inputs({k: v.to(device) for k, v in inputs.items()})
+    p = model.norm_inputs({k: v.to(device) for k, v in model._as_inputs(inputs).items()})
     s = model.norm_state(state.to(device))
     any_input = next(iter(p.values()))
     x = torch.randn((any_input.shape[0], any_input.shape[1], cfg.action_dim), generator=gen).to(device)

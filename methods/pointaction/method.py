@@ -61,11 +61,10 @@ VARIANTS = {
     "oracle-4d": Variant(("robot",), source="oracle"),
 }
 
-# The world-model settings a pretrained Wan folder needs (PointActionConfig.pretrained), over the budget's:
-# its VAE codes absolute frames (as 4DNeX feeds it), its transformer predicts velocity at its own size, and
-# it is the RGB-pretrained model already (LVP's role), so stage 1 is skipped.
-PRETRAINED_WORLD = dict(xyz_coding="absolute", xyz_reference="first", dit_prediction="velocity", dit="",
-                        rgb_steps=0, codec_reference=False)
+# The world-model settings a pretrained Wan folder takes (PointActionConfig.pretrained) over the budget's,
+# besides what its parts require (world_model.PRETRAINED_REQUIRES): frames referenced to nothing, the
+# transformer at its own size, and no stage 1 (the checkpoint is the RGB-pretrained model, LVP's role).
+PRETRAINED_WORLD = dict(xyz_reference="first", dit="", rgb_steps=0)
 
 # Component sizes and training budgets per profile size.
 BUDGETS = {
@@ -153,8 +152,8 @@ class PointActionConfig:
     segmenter: str = "learned"  # "learned" (stand-in for SAM 3) | "sam3" (where its weights exist)
     text_encoder: str = "hashed"
     # A diffusers-format Wan 2.1 / LVP folder to fine-tune the world model from (WorldModelConfig.pretrained,
-    # with PRETRAINED_WORLD's settings); "": the world model is built and trained here. At "" it is left out
-    # of unit ids, which stay what they were before the field existed.
+    # with PRETRAINED_REQUIRES' and PRETRAINED_WORLD's settings); "": the world model is built and trained
+    # here. At "" it is left out of unit ids, which stay what they were before the field existed.
     pretrained: str = field(default="", metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
@@ -269,9 +268,10 @@ class PointActionMethod(Method):
             wspec = resolved_precisions({**budget["world"], "text_encoder": cfg.text_encoder})
             base = {}
             if cfg.pretrained:
-                from methods.pointaction.world_model import pretrained_fingerprint
+                from methods.pointaction.world_model import PRETRAINED_REQUIRES, pretrained_fingerprint
 
-                wspec = {**wspec, **PRETRAINED_WORLD, "pretrained": str(Path(cfg.pretrained).resolve())}
+                wspec = {**wspec, **PRETRAINED_REQUIRES, **PRETRAINED_WORLD,
+                         "pretrained": str(Path(cfg.pretrained).resolve())}
                 base = {"pretrained_fingerprint": pretrained_fingerprint(wspec["pretrained"])}  # the folder's content
             part("world", wspec, lambda d: _train_world(clips(), instruction, wspec, request.seed, d, request.log,
                                                         device), base)

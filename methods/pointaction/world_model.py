@@ -102,6 +102,25 @@ def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> di
     return out
 
 
+# What a pretrained Wan folder's parts need of the config: its VAE codes absolute frames from latents
+# alone, its transformer predicts velocity.
+PRETRAINED_REQUIRES = dict(xyz_coding="absolute", dit_prediction="velocity", codec_reference=False)
+
+
+def save_tiny_pretrained(folder: Path, seed: int = 0) -> Path:
+    """A random tiny Wan folder in diffusers' layout (transformer/, vae/), for tests and code-path checks
+    only: what `pretrained` takes, a few hundred kB."""
+    from diffusers import WanTransformer3DModel
+
+    folder = Path(folder)
+    torch.manual_seed(seed)
+    WanVAECodec.tiny(z_dim=4).vae.save_pretrained(folder / "vae")
+    WanTransformer3DModel(patch_size=(1, 2, 2), num_attention_heads=2, attention_head_dim=16, in_channels=4,
+                          out_channels=4, text_dim=32, freq_dim=32, ffn_dim=64, num_layers=2).save_pretrained(
+        folder / "transformer")
+    return folder
+
+
 def _pretrained_file(path: str, sub: str) -> Path:
     f = Path(path) / sub / "config.json"
     if not f.is_file():
@@ -224,9 +243,7 @@ class WorldModelConfig:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
         if self.pretrained:
-            wrong = {k: v for k, v in (("xyz_coding", self.xyz_coding), ("dit_prediction", self.dit_prediction),
-                                       ("codec_reference", self.codec_reference))
-                     if v != {"xyz_coding": "absolute", "dit_prediction": "velocity", "codec_reference": False}[k]}
+            wrong = {k: getattr(self, k) for k, v in PRETRAINED_REQUIRES.items() if getattr(self, k) != v}
             if wrong:
                 raise ValueError(f"world model pretrained {self.pretrained!r}: a Wan checkpoint's VAE codes absolute "
                                  f"frames from latents alone and its transformer predicts velocity, so set "
