@@ -12,6 +12,7 @@ demo: setup
 	$(HARNESS) run --suite smoke
 
 test: setup
+	$(VENV)/bin/lint-imports
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 test-slow: setup
@@ -20,8 +21,10 @@ test-slow: setup
 doctor: setup
 	$(HARNESS) doctor
 
+# The ci runs against their references, then the mutation tests that need their trained parts (cached).
 regression: setup
-	bash scripts/ci_regression.sh
+	$(HARNESS) regression
+	$(VENV)/bin/python -m pytest -m regression -q -p no:cacheprovider tests/test_mutation.py
 
 tables: setup
 	$(HARNESS) tables --source paper

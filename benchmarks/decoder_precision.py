@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import fields
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,16 +28,12 @@ def step_times(inputs: tuple[str, ...], dtype: str, steps: int, seed: int = 0) -
 
     sys.path.insert(0, str(ROOT))
     import methods.pointaction.decoder as dec
-    from methods.pointaction.method import BUDGETS
+    from methods.pointaction.budgets import BUDGETS
 
-    spec = BUDGETS["small"]["decoder"]
-    # As the method builds it: every budget key that names a DecoderConfig field overrides the preset.
-    fixed = {"inputs", "action_dim", "state_dim", "chunk", "train_dtype"}
-    tuned = {f.name for f in fields(dec.DecoderConfig)} - fixed
-    cfg = dec.DecoderConfig.preset("small", inputs=inputs, action_dim=7, state_dim=16, chunk=49, train_dtype=dtype,
-                                   **{k: v for k, v in spec.items() if k in tuned})
+    budget = BUDGETS["small"]
+    cfg = replace(budget.decoder, inputs=inputs, action_dim=7, state_dim=16, chunk=49, train_dtype=dtype)
     rng = np.random.default_rng(seed)
-    n = 4 * spec["batch"]
+    n = 4 * budget.decoder_batch
     data = {"actions": rng.normal(size=(n, 49, 7)), "state": rng.normal(size=(n, 16))}
     for k in inputs:
         data[k] = rng.uniform(-1, 1, (n, 49, 3, 32, 32)) if k == "rgb" else rng.normal(size=(n, 49, cfg.n_points, 3))
@@ -54,7 +50,7 @@ def step_times(inputs: tuple[str, ...], dtype: str, steps: int, seed: int = 0) -
 
     dec.training_loss = stamped
     try:
-        dec.train_decoder(model, data, steps + 2, spec["batch"], seed)
+        dec.train_decoder(model, data, steps + 2, budget.decoder_batch, seed)
     finally:
         dec.training_loss = loss_fn
     return [b - a for a, b in zip(stamps[1:], stamps[2:])]

@@ -25,6 +25,7 @@ import json
 import sys
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,9 +72,10 @@ def _per_step(run, steps: int, device: torch.device) -> float:
 
 def check_decoder(size: str, steps: int, device: torch.device) -> dict:
     from methods.pointaction import action_space
-    from methods.pointaction.decoder import DecoderConfig, PointActionDecoder, sample_actions, schedulers, train_decoder
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.decoder import PointActionDecoder, sample_actions, schedulers, train_decoder
 
-    cfg = DecoderConfig.preset(size, inputs=("robot",), action_dim=action_space.DIM, state_dim=16, chunk=49)
+    cfg = replace(BUDGETS[size].decoder, inputs=("robot",), action_dim=action_space.DIM, state_dim=16, chunk=49)
     rng = np.random.default_rng(0)
     n = 2 * SIZES[size]["decoder_batch"]
     data = {"actions": rng.uniform(-1, 1, (n, cfg.chunk, cfg.action_dim)).astype(np.float32),
@@ -95,10 +97,10 @@ def check_decoder(size: str, steps: int, device: torch.device) -> dict:
 
 
 def check_codec(size: str, steps: int, device: torch.device) -> dict:
-    from methods.pointaction.world_model import WorldModelConfig
-
-    wcfg = WorldModelConfig.preset(size, spatial_factor=8, latent_channels=16)
     from methods.common.codec import LightCodec
+    from methods.pointaction.budgets import BUDGETS
+
+    wcfg = BUDGETS[size].world
 
     torch.manual_seed(0)
     codec = LightCodec(wcfg.codec()).to(device)
@@ -121,9 +123,10 @@ def check_dit(size: str, steps: int, device: torch.device, sample_steps: int | N
     """The joint RGB | XYZ DiT: LoRA stage steps (the paper's fine-tune) and one rollout's sampling."""
     from methods.pointaction.text_encoder import make_text_encoder
     from methods.pointaction.video_model import JointVideoDiT, add_lora, flow_matching_loss, make_backbone, sample_joint
-    from methods.pointaction.world_model import WorldModelConfig, _train
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.world_model import _train
 
-    wcfg = WorldModelConfig.preset(size, spatial_factor=8, latent_channels=16)
+    wcfg = BUDGETS[size].world
     vcfg = wcfg.video()
     big = size == "paper"
     torch.manual_seed(0)
@@ -173,14 +176,15 @@ def check_dit(size: str, steps: int, device: torch.device, sample_steps: int | N
 
 
 def check_segmenter(size: str, steps: int, device: torch.device) -> dict:
-    from methods.pointaction.segmenter import LearnedSegmenter, SegmenterConfig
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.segmenter import LearnedSegmenter
 
     px, b = SIZES[size]["image"], SIZES[size]["seg_batch"]
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (4 * b, px, px, 3), dtype=np.uint8)
     masks = rng.random((4 * b, px, px)) < 0.2
     torch.manual_seed(0)
-    seg = LearnedSegmenter(SegmenterConfig.preset(size)).to(device)
+    seg = LearnedSegmenter(BUDGETS[size].segmenter).to(device)
     step_s = _per_step(lambda k: seg.fit(rgb, masks, steps=k, batch=b, seed=0), steps, device)
     t = time.perf_counter()
     out = seg.segment(rgb[:min(49, len(rgb))])
@@ -189,14 +193,15 @@ def check_segmenter(size: str, steps: int, device: torch.device) -> dict:
 
 
 def check_depth(size: str, steps: int, device: torch.device) -> dict:
-    from methods.pointaction.depth_net import DepthNetConfig, LearnedDepth
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.depth_net import LearnedDepth
 
     px, b = SIZES[size]["image"], SIZES[size]["seg_batch"]
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (4 * b, px, px, 3), dtype=np.uint8)
     depth = rng.uniform(0.3, 3.0, (4 * b, px, px)).astype(np.float32)
     torch.manual_seed(0)
-    net = LearnedDepth(DepthNetConfig.preset(size)).to(device)
+    net = LearnedDepth(BUDGETS[size].depth).to(device)
     step_s = _per_step(lambda k: net.fit(rgb, depth, steps=k, batch=b, seed=0), steps, device)
     t = time.perf_counter()
     out = net.predict(rgb[:4])
@@ -227,11 +232,12 @@ def _world_round(wm, device: torch.device) -> dict:
 
 def check_world(size: str, steps: int, device: torch.device) -> dict:
     """The whole world model at the tiny size, light codec (the code path, not the paper's scale)."""
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.world_model import PointWorldModel
 
     torch.manual_seed(0)
-    return _world_round(PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=steps, rgb_steps=steps,
-                                                                 joint_steps=steps, spatial_factor=8)), device)
+    cfg = replace(BUDGETS["tiny"].world, codec_steps=steps, rgb_steps=steps, joint_steps=steps)
+    return _world_round(PointWorldModel(cfg), device)
 
 
 def check_pretrained(size: str, steps: int, device: torch.device) -> dict:
@@ -239,11 +245,13 @@ def check_pretrained(size: str, steps: int, device: torch.device) -> dict:
     the path a real Wan 2.1 / LVP checkpoint takes."""
     import tempfile
 
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, save_tiny_pretrained
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.pretrained import save_tiny_pretrained
+    from methods.pointaction.world_model import PointWorldModel
 
     with tempfile.TemporaryDirectory() as folder:
         save_tiny_pretrained(Path(folder))
-        cfg = WorldModelConfig.preset("tiny", pretrained=folder, xyz_coding="absolute", rgb_steps=0, joint_steps=steps)
+        cfg = replace(BUDGETS["tiny"].world, pretrained=folder, xyz_coding="absolute", rgb_steps=0, joint_steps=steps)
         return _world_round(PointWorldModel(cfg), device)
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,14 +39,13 @@ def stage_seconds(dtype: str, steps: int, clips, seed: int = 0) -> dict[str, flo
     covers what it does once before its loop, small beside `steps` steps)."""
     import torch
 
-    from methods.pointaction.method import BUDGETS
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from methods.pointaction.budgets import BUDGETS
+    from methods.pointaction.world_model import PointWorldModel
 
-    over = {k: v for k, v in BUDGETS["small"]["world"].items() if k != "preset"}
-    over.update(codec_train_dtype=dtype, dit_train_dtype=dtype, codec_steps=steps, rgb_steps=steps,
-                joint_steps=steps)
+    cfg = replace(BUDGETS["small"].world, codec_train_dtype=dtype, dit_train_dtype=dtype, codec_steps=steps,
+                  rgb_steps=steps, joint_steps=steps)
     torch.manual_seed(seed)
-    wm = PointWorldModel(WorldModelConfig.preset(BUDGETS["small"]["world"]["preset"], **over))
+    wm = PointWorldModel(cfg)
     rgb, xyz, cam2world = clips
     out = wm.fit(rgb, xyz, ["pick up the cube"] * len(rgb), seed=seed, log=lambda *_: None, cam2world=cam2world)
     return {name: out[key] / steps for name, key in STAGES}

@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from harness.errors import ConfigError
+from harness.core.errors import ConfigError
 from harness.results import ResultSet
 from harness.tables.base import Rendered
 from harness.tables.generate import build_all

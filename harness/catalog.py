@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from harness.api import Method
-from harness.registry import Registry
+from harness.core.api import Method
+from harness.core.registry import Registry
 from tasks.base import Task
 
 SUITE_DIR = Path(__file__).parent / "suites"

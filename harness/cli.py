@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness.errors import HarnessError
+from harness.core.errors import HarnessError
 
 
 def _cmd_run(args) -> int:
@@ -36,7 +36,7 @@ def _cmd_list(args) -> int:
         for name in METHODS.names():
             cls = METHODS.get(name)
             extra = f"  (stand-in for {cls.stand_in_for})" if cls.stand_in_for else ""
-            extra += "  (reads privileged simulator state)" if getattr(cls, "privileged", False) else ""
+            extra += "  (reads privileged simulator state)" if cls.privileged else ""
             print(f"{name:24s} capabilities: {', '.join(sorted(cls.capabilities))}{extra}")
     elif args.what == "tasks":
         print(f"{'task':32s} {'simulator':10s} {'robot':8s} {'horizon':>7s}  {'regimes':18s} instruction")
@@ -50,6 +50,9 @@ def _cmd_list(args) -> int:
         for name in SUITES.names():
             spec = load_suite(Path(SUITES.get(name)))
             print(f"{name:16s} v{spec.version}  profiles: {', '.join(spec.profiles) or '-'}  {spec.description}")
+    registry = {"methods": METHODS, "tasks": TASKS, "suites": SUITES}[args.what]
+    for problem in registry.plugin_problems:
+        print(f"harness: warning: {problem}", file=sys.stderr)
     return 0
 
 
@@ -120,6 +123,19 @@ def _cmd_check(args) -> int:
     return 1 if any(c.regression for c in checks) else 0
 
 
+def _cmd_regression(args) -> int:
+    import tempfile
+
+    from harness.regression import RegressionOptions, run_regression
+
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ci-runs-"))
+    results = run_regression(RegressionOptions(out=out, suites=tuple(args.suite or ()), against=Path(args.against),
+                                               cache_dir=Path(args.cache_dir)))
+    bad = [r.suite for r in results if r.failed]
+    print(f"regression: {len(results)} suite(s) checked, {len(bad)} failed" + (f": {', '.join(bad)}" if bad else ""))
+    return 1 if bad else 0
+
+
 def _cmd_compare(args) -> int:
     from harness.compare import compare, format_compare
 
@@ -141,10 +157,11 @@ def _cmd_preview(args) -> int:
 
 
 def _cmd_demos(args) -> int:
+    from harness.catalog import TASKS
     from tasks.demos import DemoConfig, record_demos
 
     cfg = DemoConfig(task=args.task, n=args.n, robot=args.robot, seed_start=args.seed_start)
-    r = record_demos(cfg, Path(args.out), progress=lambda m: print(m, file=sys.stderr))
+    r = record_demos(cfg, TASKS.get(args.task), Path(args.out), progress=lambda m: print(m, file=sys.stderr))
     print(f"{args.out}: {r['episodes']} episodes ({r['frames']} frames) in {r['wall_s']:.0f} s; "
           f"{r['failures']} expert failures logged in meta/failures.jsonl")
     return 0
@@ -203,6 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--results-dir", default="results/runs")
     c.set_defaults(fn=_cmd_check)
 
+    rg = sub.add_parser("regression", help="run every suite's ci profile and check it against its reference (CI)")
+    rg.add_argument("--suite", action="append",
+                    help="only this suite (repeatable; default: every suite with a ci profile)")
+    rg.add_argument("--against", default="results/reference/ci")
+    rg.add_argument("--out", help="where the runs go (default: a new temporary folder)")
+    rg.add_argument("--cache-dir", default="results/cache")
+    rg.set_defaults(fn=_cmd_regression)
+
     cp = sub.add_parser("compare", help="each cell of a run beside the paper's, with intervals")
     cp.add_argument("run", help="run folder or run id")
     cp.add_argument("--against", default="paper", choices=["paper"])
@@ -229,6 +254,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    from harness.core.registry import PluginWarning
+
+    warnings.simplefilter("ignore", PluginWarning)  # `harness list` names them, once, without a traceback line
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)

@@ -57,7 +57,7 @@ def _mujoco_render() -> str:
 
 
 def _timed_task(cls_path: str, render: bool) -> str:
-    from harness.registry import import_target
+    from harness.core.registry import import_target
     from tasks.base import TaskOptions
 
     cls = import_target(cls_path, "task")

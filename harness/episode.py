@@ -1,6 +1,6 @@
-"""Running one evaluation unit: reset the task with the unit's seed, make a fresh policy, execute its
-chunks until success or the horizon. Simulators and methods are cached per worker process and keyed
-by what determines them; per-episode state lives only in the Policy object made for the episode."""
+"""Running one evaluation unit: a fresh policy in the unit's task from the unit's seed, through the one
+episode loop (tasks/rollout.py). Simulators and methods are cached per worker process and keyed by
+what determines them; per-episode state lives only in the Policy made for the episode."""
 
 from __future__ import annotations
 
@@ -9,23 +9,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness.catalog import METHODS, TASKS
+from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, Episode, Policy, PrivilegedAccess
+from harness.episode_metrics import action_error
 from harness.units import EvalUnit
 from tasks.base import Task, TaskOptions
-from tasks.control import EE_CONTROL
+from tasks.rollout import Rollout
 
 
 @dataclass
 class WorkerState:
     tasks: dict[tuple, Task] = field(default_factory=dict)
     methods: dict[tuple, object] = field(default_factory=dict)
-    converters: dict[int, object] = field(default_factory=dict)
+    expert_chunks: dict[tuple, object] = field(default_factory=dict)
 
-    def task(self, unit: EvalUnit, render: bool) -> Task:
-        key = (unit.task, unit.regime, render, tuple(unit.image_size))
+    def task(self, name: str, regime: str, render: bool, image_size: tuple[int, int], role: str = "episode") -> Task:
+        """The worker's simulator for (task, regime, render, size); `role` "shadow" is a second copy for
+        privileged access, which must never reset the episode's simulator."""
+        key = (name, regime, render, tuple(image_size), role)
         if key not in self.tasks:
-            cls = TASKS.get(unit.task)
-            self.tasks[key] = cls(TaskOptions(render=render, image_size=tuple(unit.image_size),
-                                              regime=unit.regime))
+            cls = TASKS.get(name)
+            self.tasks[key] = cls(TaskOptions(render=render, image_size=tuple(image_size), regime=regime))
         return self.tasks[key]
 
     def method(self, unit: EvalUnit):
@@ -39,13 +42,16 @@ class WorkerState:
             self.methods[key] = method
         return self.methods[key]
 
-    def ee_converter(self, task: Task):
-        """The task's ee_pose -> native converter (built once per simulator instance)."""
-        if id(task) not in self.converters:
-            from tasks.control import ee_converter
+    def expert_rows(self, unit: EvalUnit):
+        """The scripted expert's ee_pose chunk from the unit's seed (camera-less copy; once per seed)."""
+        key = (unit.task, unit.seed)
+        if key not in self.expert_chunks:
+            from tasks.control import expert_ee_chunk
 
-            self.converters[id(task)] = ee_converter(task)
-        return self.converters[id(task)]
+            cls = TASKS.get(unit.task)
+            shadow = self.task(unit.task, cls.regimes[0], False, unit.image_size, role="shadow")
+            self.expert_chunks[key] = expert_ee_chunk(shadow, unit.seed)[0]
+        return self.expert_chunks[key]
 
     def close(self) -> None:
         for t in self.tasks.values():
@@ -53,62 +59,51 @@ class WorkerState:
         self.tasks.clear()
 
 
+class EpisodeAccess(PrivilegedAccess):
+    """Privileged access for one episode: the task's scripted expert from the episode's seed, and its
+    rendered future, run in this worker's own copy of the task (never the episode's simulator)."""
+
+    def __init__(self, state: WorkerState, task: Task, unit: EvalUnit) -> None:
+        self.state, self.task, self.unit = state, task, unit
+
+    def expert(self) -> Policy:
+        from tasks.chunks import expert_policy
+
+        return expert_policy(self.task, self.unit.seed)
+
+    def expert_future(self, start: int, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> dict:
+        from tasks.chunks import expert_chunk
+
+        # Geometry does not depend on the appearance regime (tests/test_regimes.py), so a rendered copy
+        # in the task's first regime serves every regime.
+        cls = TASKS.get(self.unit.task)
+        shadow = self.state.task(self.unit.task, cls.regimes[0], True, self.unit.image_size, role="shadow")
+        return expert_chunk(shadow, self.unit.seed, frames, stride, start=start)
+
+
 def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
     t0 = time.perf_counter()
     method = state.method(unit)
-    task = state.task(unit, render=type(method).needs_images)
+    task = state.task(unit.task, unit.regime, type(method).needs_images, unit.image_size)
     spec = task.spec
-    timings = {"reset_s": 0.0, "policy_s": 0.0, "sim_s": 0.0}
+    episode = Episode(unit.seed, EpisodeAccess(state, task, unit) if method.uses_privileged() else None)
+    roll = Rollout(task, lambda: method.policy(spec, episode), unit.seed).run()
+    metrics = {}
+    if "action_error" in unit.metrics and TASKS.get(unit.task).expert is not None:
+        from tasks.control import ee_converter
 
-    t = time.perf_counter()
-    obs = task.reset(unit.seed)
-    timings["reset_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    policy = method.policy(spec, unit.seed)
-    policy.reset(obs)
-    timings["policy_s"] += time.perf_counter() - t
-
-    steps, success, chunks = 0, False, 0
-    while steps < spec.horizon and not success:
-        t = time.perf_counter()
-        chunk = policy.act(obs)
-        timings["policy_s"] += time.perf_counter() - t
-        chunks += 1
-        # Chunks come in the task's native control or in the cross-simulator ee_pose convention
-        # (tasks/control.py), whose rows each hold for chunk.dt / control_dt control steps.
-        ee = chunk.control == EE_CONTROL and spec.control != EE_CONTROL
-        if chunk.control != spec.control and not ee:
-            raise ValueError(f"{unit.method} returned actions in {chunk.control!r}; "
-                             f"{unit.task} executes {spec.control!r} (or {EE_CONTROL!r})")
-        conv = state.ee_converter(task) if ee else None
-        repeat = max(1, round(chunk.dt / spec.control_dt)) if ee else 1
-        t = time.perf_counter()
-        last = len(chunk.actions) - 1
-        for i, row in enumerate(chunk.actions):
-            for r in range(repeat):
-                # Cameras only where the next chunk is planned: a policy reads images in act() alone,
-                # and the physics is the same either way (Task.step).
-                observe = i == last and r == repeat - 1
-                result = task.step(conv.native(row, obs) if ee else row, observe=observe)
-                obs, steps = result.obs, steps + 1
-                if result.success or steps >= spec.horizon:  # success at any step ends it (robomimic)
-                    break
-            success = result.success
-            if success or steps >= spec.horizon:
-                break
-        timings["sim_s"] += time.perf_counter() - t
-
-    info = policy.episode_info() if hasattr(policy, "episode_info") else {}
+        start = ee_converter(task).position(roll.first_obs)
+        metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit)))
     return {
         "unit_id": unit.unit_id, "suite": unit.suite, "suite_version": unit.suite_version,
         "profile": unit.profile, "method": unit.method, "label": unit.label, "variant": unit.variant,
         "config_hash": unit.config_hash, "task": unit.task, "robot": unit.robot,
         "simulator": unit.simulator, "regime": unit.regime, "seed": unit.seed,
-        "episode": unit.episode, "success": success, "steps": steps, "chunks": chunks,
-        "horizon": spec.horizon, "failure": None if success else "timeout",
-        "policy_info": info,
+        "episode": unit.episode, "success": roll.success, "steps": roll.steps, "chunks": roll.chunks,
+        "horizon": spec.horizon, "failure": None if roll.success else "timeout",
+        "policy_info": roll.policy.episode_info(), **({"metrics": metrics} if metrics else {}),
         "wall_s": round(time.perf_counter() - t0, 4),
-        "timings": {k: round(v, 4) for k, v in timings.items()},
+        "timings": {k: round(v, 4) for k, v in roll.timings.items()},
     }
 
 

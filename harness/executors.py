@@ -10,7 +10,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Iterator
 
-from harness.errors import ConfigError, HarnessError, SimulatorUnavailable
+from harness.core.errors import ConfigError, HarnessError, SimulatorUnavailable
 from harness.units import EvalUnit
 
 EXECUTORS = ("local", "process")

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.errors import HarnessError, StoreError
+from harness.core.errors import HarnessError, StoreError
 from harness.store import EPISODES, MANIFEST, load_runs, read_jsonl
 
 PAPER_DIR = Path("results/paper")

@@ -16,13 +16,14 @@ from pathlib import Path
 
 from harness import provenance
 from harness.catalog import METHODS, SUITES, TASK_GROUPS, TASKS
-from harness.errors import ConfigError, IncompatibleError, SimulatorUnavailable
+from harness.core.errors import ConfigError, IncompatibleError, SimulatorUnavailable
+from harness.core.identity import short_hash
 from harness.executors import make_executor
 from harness.progress import Progress
 from harness.store import RunStore
 from harness.suite import ResolvedSuite, load_suite, resolve
 from harness.training import TrainUnit, is_trained, train_group, train_units
-from harness.units import EvalUnit, expand, short_hash
+from harness.units import EvalUnit, build_config, expand
 
 DEFAULT_RESULTS = Path("results/runs")
 
@@ -94,6 +95,9 @@ def plan(opts: RunOptions) -> Plan:
             raise IncompatibleError("no task of the suite can run on this machine")
         resolved = dataclasses.replace(resolved, tasks=kept)
     methods = {m.method: METHODS.get(m.method) for m in resolved.methods}
+    for name, mcls in methods.items():
+        if mcls.name != name:
+            raise ConfigError(f"method {name!r} is registered with a class named {mcls.name!r}; they must match")
     tasks = {}
     for name in resolved.tasks:
         cls = TASKS.get(name)
@@ -111,9 +115,11 @@ def plan(opts: RunOptions) -> Plan:
             problems.append(f"method {entry.method!r} needs training: give profile {resolved.profile!r} of "
                             f"suite {spec.name!r} a `demos: N` (demos recorded per task from the training seeds)")
         for tname, tcls in tasks.items():
-            reason = mcls.unsupported_reason(tcls)
+            reason = mcls.unsupported_reason(tcls.info())
             if reason:
                 problems.append(f"method {entry.method!r} cannot run {tname!r}: {reason}")
+        for why in mcls(build_config(mcls, entry, resolved)).config_problems():
+            problems.append(f"method {entry.method!r} (label {entry.label!r}): {why}")
     # Each task runs the suite's regimes it supports (seen tasks: id / ood-env; unseen: ood-task).
     for tname, tcls in tasks.items():
         if not set(resolved.regimes) & set(tcls.regimes):

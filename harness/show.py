@@ -22,7 +22,8 @@ def format_table(table) -> str:
     if table.empty:
         return "(no episodes logged yet)"
     head = ["method", "task", "regime", "n", "success", "95% CI (Wilson)", "mean steps"]
-    body = [[r.label, r.task, r.regime, str(r.n), f"{100 * r.success_rate:5.1f}%  ({r.successes}/{r.n})",
+    # Counts are whole numbers, though a frame that also holds metric cells stores them as floats.
+    body = [[r.label, r.task, r.regime, str(int(r.n)), f"{100 * r.success_rate:5.1f}%  ({int(r.successes)}/{int(r.n)})",
              f"[{100 * r.ci_low:5.1f}, {100 * r.ci_high:5.1f}]", f"{r.mean_steps:.0f}"]
             for r in table.itertuples()]
     if table["run_id"].nunique() > 1:  # several runs: say which row is whose

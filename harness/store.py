@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterable
 
-from harness.errors import StoreError
+from harness.core.errors import StoreError
 
 MANIFEST = "manifest.json"
 EPISODES = "episodes.jsonl"

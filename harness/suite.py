@@ -10,12 +10,13 @@ from typing import Any
 
 import yaml
 
-from harness.api import CAPABILITIES
-from harness.errors import ConfigError
+from harness.core.api import CAPABILITIES
+from harness.core.errors import ConfigError
+from harness.episode_metrics import EPISODE_METRICS
 
 PROFILES = ("ci", "small", "paper")
 TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
-            "seeds", "profiles", "default_profile", "image_size"}
+            "seeds", "profiles", "default_profile", "image_size", "metrics"}
 PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"}
 METHOD_KEYS = {"method", "label", "config", "variant"}
 SEED_KEYS = {"train_start", "test_start"}
@@ -51,6 +52,7 @@ class SuiteSpec:
     image_size: tuple[int, int]
     profiles: dict[str, dict[str, Any]]
     default_profile: str
+    metrics: tuple[str, ...] = ()  # per-episode metrics the harness computes (harness/episode_metrics.py)
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,10 @@ class ResolvedSuite:
     demos: int | None
     model: str | None
     image_size: tuple[int, int]
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return self.spec.metrics
 
     def test_seeds(self) -> list[int]:
         return [self.spec.seeds.test_start + i for i in range(self.episodes)]
@@ -182,6 +188,11 @@ def load_suite(path: Path) -> SuiteSpec:
     if profiles and default_profile not in profiles:
         raise c.fail("default_profile", f"one of the suite's profiles {sorted(profiles)}", default_profile)
 
+    metrics = c.str_list("metrics", raw["metrics"]) if "metrics" in raw else ()
+    unknown = [m for m in metrics if m not in EPISODE_METRICS]
+    if unknown:
+        raise c.fail("metrics", f"episode metrics among {sorted(EPISODE_METRICS)}", unknown)
+
     spec = SuiteSpec(
         name=name, version=version, path=path.resolve(), sha256=hashlib.sha256(raw_bytes).hexdigest(),
         capability=capability, description=str(raw.get("description", "")).strip(),
@@ -189,7 +200,7 @@ def load_suite(path: Path) -> SuiteSpec:
         regimes=c.str_list("regimes", raw.get("regimes", ["id"])),
         methods=tuple(methods), episodes=c.pos_int("episodes", raw.get("episodes", 10)), seeds=seeds,
         image_size=c.image_size("image_size", raw.get("image_size", [128, 128])),
-        profiles=profiles, default_profile=default_profile)
+        profiles=profiles, default_profile=default_profile, metrics=metrics)
     for pname in profiles:  # fail on a bad profile now, not when someone first runs it
         resolve(spec, pname)
     return spec

@@ -2,8 +2,8 @@
 recorded from the suite's training seeds, before its evaluation units run.
 
     CACHE/demos/<task>-<hash>/                  LeRobot v3 demos, keyed by what makes them
-    CACHE/components/<kind>-<hash>/             trained parts, keyed by what makes them (shared
-                                                between configs, variants and runs)
+    CACHE/components/<kind>-<hash>/             trained parts (harness/parts.py), handed to `fit`
+                                                as the request's PartsCache
     RUN/artifacts/train-<train_id>/trained.json  the checkpoint; trained.json is written last
 CACHE is results/cache by default (`harness run --cache-dir`); deleting it costs only time.
 
@@ -18,13 +18,15 @@ import json
 import shutil
 import time
 import traceback
-from contextlib import contextmanager, nullcontext
-from contextvars import ContextVar
-from dataclasses import dataclass
+from contextlib import nullcontext
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
 
-from harness.units import EvalUnit, short_hash
+from harness.core.api import TrainRequest
+from harness.core.identity import short_hash
+from harness.parts import CACHE_VERSION, FolderPartsCache, PartBusy, atomic_dir, parts_busy_raise
+from harness.units import EvalUnit
 
 
 @dataclass(frozen=True)
@@ -39,22 +41,10 @@ class TrainUnit:
     image_size: tuple[int, int]
     train_seeds: tuple[int, int]  # (first, count)
     method_version: int = 1
+    identity: dict = field(default_factory=dict)  # Method.identity(): what the config's fields do not say
 
     def folder(self, run_dir: Path) -> Path:
         return Path(run_dir) / "artifacts" / f"train-{self.train_id}"
-
-
-@dataclass(frozen=True)
-class TrainRequest:
-    """What `Method.fit` receives."""
-
-    task: str  # registry name
-    demos: Path  # a LeRobot v3 folder recorded from the training seeds
-    out: Path  # where the checkpoint goes (`Method.load` reads it back)
-    cache: Path  # content-addressed folder for parts several configs share
-    image_size: tuple[int, int]
-    seed: int  # the first training seed: every random draw of training derives from it
-    log: Callable[[str], None] = print
 
 
 def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
@@ -65,80 +55,11 @@ def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
             continue
         ident = {"method": u.method, "config": u.config, "task": u.task, "task_version": u.task_version,
                  "image_size": list(u.image_size), "train_seeds": list(u.train_seeds),
-                 "method_version": u.method_version}
+                 "method_version": u.method_version, **({"identity": u.identity} if u.identity else {})}
         tid = short_hash(ident, 20)
         out.setdefault(tid, TrainUnit(tid, u.method, u.label, u.config, u.config_hash, u.task, u.task_version,
-                                      tuple(u.image_size), tuple(u.train_seeds), u.method_version))
+                                      tuple(u.image_size), tuple(u.train_seeds), u.method_version, u.identity))
     return list(out.values())
-
-
-class PartBusy(RuntimeError):
-    """A part another process is building, met where waiting for it was switched off (`parts_busy_raise`)."""
-
-
-# Whether atomic_dir waits for a part another process holds. A training worker with other jobs queued
-# is better off putting the unit back and taking the next one: a task's world model trains for 20 min.
-_WAIT_FOR_PARTS: ContextVar[bool] = ContextVar("wait_for_parts", default=True)
-
-
-@contextmanager
-def parts_busy_raise():
-    """Within the block, atomic_dir raises PartBusy rather than wait for a part being built elsewhere."""
-    token = _WAIT_FOR_PARTS.set(False)
-    try:
-        yield
-    finally:
-        _WAIT_FOR_PARTS.reset(token)
-
-
-def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
-    """Build a folder under a temporary name and rename it into place (a crash leaves no half).
-    Parallel training workers may need the same part at once: an exclusive lock beside the folder
-    makes the second wait for the first and reuse its folder, rather than build it again (or delete
-    the first one's half-built copy); under `parts_busy_raise` the second raises PartBusy instead."""
-    final = Path(final)
-    if final.exists():
-        return final
-    final.parent.mkdir(parents=True, exist_ok=True)
-    lock = lock_file(final)
-    with _exclusive(lock, busy=None if _WAIT_FOR_PARTS.get() else final):
-        if final.exists():  # built by another process while this one waited
-            return final
-        tmp = final.with_name(final.name + ".partial")
-        if tmp.exists():
-            shutil.rmtree(tmp)  # left by an interrupted run: start it again
-        tmp.mkdir(parents=True)
-        build(tmp)
-        tmp.rename(final)
-        # Safe while still held: anyone who opens the lock from now on finds `final` once they hold it.
-        lock.unlink(missing_ok=True)
-    return final
-
-
-def lock_file(final: Path) -> Path:
-    """The lock beside a part's folder that whoever builds it holds."""
-    return final.with_name(f".{final.name}.lock")
-
-
-@contextmanager
-def _exclusive(lock_file: Path, busy: Path | None = None):
-    """An advisory lock (flock) held while the block runs; released when the process dies, too.
-    With `busy` (the part it guards), a lock held elsewhere raises PartBusy rather than waits."""
-    import fcntl
-
-    with open(lock_file, "a") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | (fcntl.LOCK_NB if busy else 0))
-        except BlockingIOError:
-            raise PartBusy(f"{busy} is being built by another process") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
-# Bump when a change to how demos or parts are made makes cached ones stale.
-CACHE_VERSION = 2  # 2: expert runs settle SETTLE_STEPS past their first success
 
 
 def demos_folder(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int],
@@ -150,6 +71,7 @@ def demos_folder(cache_dir: Path, task: str, task_version: int, seeds: tuple[int
 
 def ensure_demos(cache_dir: Path, task: str, task_version: int, seeds: tuple[int, int], image_size: tuple[int, int],
                  log: Callable[[str], None]) -> Path:
+    from harness.catalog import TASKS
     from tasks.demos import DemoConfig, record_demos
 
     final = demos_folder(cache_dir, task, task_version, seeds, image_size)
@@ -157,11 +79,16 @@ def ensure_demos(cache_dir: Path, task: str, task_version: int, seeds: tuple[int
     def build(tmp: Path) -> None:
         shutil.rmtree(tmp)  # record_demos creates its own folder
         stats = record_demos(DemoConfig(task=task, n=seeds[1], seed_start=seeds[0], image_size=tuple(image_size)),
-                             tmp, progress=log)
+                             TASKS.get(task), tmp, progress=log)
         log(f"[demos {task}] {stats['episodes']} demos, {stats['failures']} expert failures, "
             f"{stats['wall_s']:.0f} s")
 
     return atomic_dir(final, build)
+
+
+def parts_cache(cache_dir: Path) -> FolderPartsCache:
+    """The parts cache of a run's cache folder (what `fit` builds its parts in)."""
+    return FolderPartsCache(Path(cache_dir) / "components")
 
 
 def is_trained(unit: TrainUnit, run_dir: Path) -> bool:
@@ -171,6 +98,7 @@ def is_trained(unit: TrainUnit, run_dir: Path) -> bool:
 def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], None] = print) -> Path:
     """Fit the method for one (config, task), unless its checkpoint is already complete."""
     from harness.catalog import METHODS
+    from tasks.demos import RecordedDemos
 
     folder = unit.folder(run_dir)
     if is_trained(unit, run_dir):
@@ -182,9 +110,9 @@ def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], 
     method = cls(cls.Config(**unit.config))
 
     def build(tmp: Path) -> None:
-        timings = method.fit(TrainRequest(task=unit.task, demos=demos, out=tmp,
-                                          cache=Path(cache_dir) / "components",
-                                          image_size=unit.image_size, seed=unit.train_seeds[0], log=log)) or {}
+        timings = method.fit(TrainRequest(task=unit.task, demos=RecordedDemos(demos), parts=parts_cache(cache_dir),
+                                          out=tmp, image_size=unit.image_size, seed=unit.train_seeds[0],
+                                          log=log)) or {}
         (tmp / "trained.json").write_text(json.dumps({
             "train_id": unit.train_id, "method": unit.method, "label": unit.label, "task": unit.task,
             "config": unit.config, "train_seeds": list(unit.train_seeds), "image_size": list(unit.image_size),

@@ -4,21 +4,12 @@ determines its result (method + config, task + adapter version, regime, seed, im
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 from dataclasses import dataclass
 from typing import Any
 
-from harness.errors import ConfigError
+from harness.core.errors import ConfigError
+from harness.core.identity import config_dict, short_hash
 from harness.suite import MethodEntry, ResolvedSuite
-
-
-def canonical_json(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
-
-
-def short_hash(obj: Any, n: int = 16) -> str:
-    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:n]
 
 
 def build_config(method_cls: type, entry: MethodEntry, resolved: ResolvedSuite) -> Any:
@@ -57,22 +48,6 @@ def _same_kind(default: Any, value: Any) -> bool:
     return isinstance(value, type(default))
 
 
-# Field metadata for a config field added after results were logged: at its default it is left out of
-# the config dict (so of every unit id and config hash, which then stay what they were), any other value
-# is in it. `dataclasses.field(default=..., metadata={OMIT_AT_DEFAULT: True})`.
-OMIT_AT_DEFAULT = "omit_at_default"
-
-
-def config_dict(config: Any) -> dict:
-    if not dataclasses.is_dataclass(config):
-        return {}
-    out = dataclasses.asdict(config)
-    for f in dataclasses.fields(config):
-        if f.metadata.get(OMIT_AT_DEFAULT) and out[f.name] == f.default:
-            del out[f.name]
-    return out
-
-
 @dataclass(frozen=True)
 class EvalUnit:
     unit_id: str
@@ -97,34 +72,40 @@ class EvalUnit:
     checkpoint: str | None = None
     train_seeds: tuple[int, int] | None = None  # (first, count) of the demos it trained on
     method_version: int = 1
+    identity: dict = dataclasses.field(default_factory=dict)  # Method.identity(), in the id when not empty
+    metrics: tuple[str, ...] = ()  # per-episode metrics to compute (the suite's `metrics`); not in the id
 
 
 def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
              image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None,
-             method_version: int = 1) -> dict:
+             method_version: int = 1, extra: dict | None = None) -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
     ident = {"method": method, "config": config, "task": task, "task_version": task_version,
              "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
     if train_seeds is not None:  # trained methods only, so the ids of untrained ones never change
         ident["train_seeds"] = list(train_seeds)
         ident["method_version"] = method_version
+    if extra:  # Method.identity(): e.g. the training budget a size names (empty: ids as before it existed)
+        ident["identity"] = extra
     return ident
 
 
 def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type]) -> list[EvalUnit]:
     units = []
     for entry in resolved.methods:
-        cfg = config_dict(build_config(methods[entry.method], entry, resolved))
-        chash = short_hash({"method": entry.method, "config": cfg})
-        trained = getattr(methods[entry.method], "needs_training", False)
+        config = build_config(methods[entry.method], entry, resolved)
+        cfg = config_dict(config)
+        extra = methods[entry.method](config).identity()
+        chash = short_hash({"method": entry.method, "config": cfg, **({"identity": extra} if extra else {})})
+        trained = methods[entry.method].needs_training
         train_seeds = (resolved.spec.seeds.train_start, resolved.demos or 0) if trained else None
-        mversion = getattr(methods[entry.method], "version", 1)
+        mversion = methods[entry.method].version
         for task_name in resolved.tasks:
             tcls = tasks[task_name]
             for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
-                                     seed, resolved.image_size, train_seeds, mversion)
+                                     seed, resolved.image_size, train_seeds, mversion, extra)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
@@ -132,7 +113,8 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         config_hash=chash,
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
-                        image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion))
+                        image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion,
+                        identity=extra, metrics=resolved.metrics))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

@@ -13,8 +13,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from harness.api import Observation, TaskSpec
-from harness.errors import ConfigError
+from harness.core.api import Observation, TaskInfo, TaskSpec
+from harness.core.errors import ConfigError
 
 REGIMES = ("id", "ood-env", "ood-task")
 
@@ -91,6 +91,12 @@ class Task:
             raise ValueError(f"{self.name}: action has {a.shape[0]} values; the {spec.control} "
                              f"control space takes {spec.action_dim}")
         return np.clip(a, spec.action_low, spec.action_high)
+
+    @classmethod
+    def info(cls) -> TaskInfo:
+        """What a method's plan-time checks may know of this task (no simulator is built)."""
+        return TaskInfo(name=cls.name, simulator=cls.simulator, robot=cls.robot, instruction=cls.instruction,
+                        control=cls.control, regimes=tuple(cls.regimes), has_expert=cls.expert is not None)
 
     @classmethod
     def describe(cls) -> dict:

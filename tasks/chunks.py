@@ -1,7 +1,7 @@
 """The chunk time base shared by demos, decoders, the 4D model and the oracle.
 
 A chunk is `frames` (49, the paper's clip length) steps; chunk step j is control step j * stride
-(`stride` = tasks.control.STEPS_PER_CHUNK_STEP). Frame j is the observation at control step
+(`stride` = STEPS_PER_CHUNK_STEP, harness/core/api.py). Frame j is the observation at control step
 j * stride; action j is the ee_pose target held over control steps j * stride ... j * stride +
 stride - 1. An episode that ends (success) before the chunk does is padded with its last frame and
 action: the robot holds where it finished. Using one fixed time base everywhere is what lets the
@@ -16,8 +16,10 @@ from typing import Iterator
 
 import numpy as np
 
-from tasks.control import STEPS_PER_CHUNK_STEP, ee_converter
-from tasks.importers import PAPER_FRAMES
+from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, Policy
+from harness.core.registry import import_target
+from tasks.control import ee_converter
+from tasks.rollout import Rollout
 
 
 def chunk_indices(length: int, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP,
@@ -37,45 +39,22 @@ def chunk_indices(length: int, frames: int = PAPER_FRAMES, stride: int = STEPS_P
 SETTLE_STEPS = 16
 
 
-class ExpertRun:
-    """A task's scripted expert from `seed` in native control, one (obs, action, result) per control
-    step until `settle` steps after its first success, or the horizon. `success` is whether it
-    succeeded at all. `policy` is kept for its episode_info()."""
+def expert_policy(task, seed: int) -> Policy:
+    """A fresh scripted expert of a task instance for the episode of `seed` (privileged: it reads the
+    simulator state in Observation.privileged)."""
+    cls = type(task)
+    if cls.expert is None:
+        raise ValueError(f"task {cls.name!r} has no scripted expert")
+    factory = import_target(cls.expert, f"expert of {cls.name!r}")
+    return factory(cls, task.spec, seed, **cls.expert_args)
 
-    def __init__(self, task, seed: int, settle: int = SETTLE_STEPS) -> None:
-        from harness.registry import import_target
 
-        cls = type(task)
-        if cls.expert is None:
-            raise ValueError(f"task {cls.name!r} has no scripted expert")
-        if settle < 0:
-            raise ValueError(f"settle {settle}: control steps after the first success, 0 or more")
-        self.task, self.seed, self.settle = task, seed, settle
-        self.factory = import_target(cls.expert, f"expert of {cls.name!r}")
-        self.policy = None
-        self.success = False
-
-    def __iter__(self) -> Iterator[tuple]:
-        task, cls = self.task, type(self.task)
-        obs = task.reset(self.seed)
-        self.policy = self.factory(cls, task.spec, self.seed, **cls.expert_args)
-        self.policy.reset(obs)
-        steps, left = 0, None
-        while steps < task.spec.horizon:
-            for action in self.policy.act(obs).actions:
-                action = np.asarray(action, np.float32)
-                result = task.step(action)
-                steps += 1
-                yield obs, action, result
-                obs = result.obs
-                if result.success and left is None:
-                    self.success, left = True, self.settle + 1
-                if left is not None:
-                    left -= 1
-                    if left <= 0:
-                        return
-                if steps >= task.spec.horizon:
-                    return
+def expert_rollout(task, seed: int, settle: int = SETTLE_STEPS) -> Rollout:
+    """The task's scripted expert from `seed` in native control, every step observed, until `settle`
+    steps after its first success or the horizon (iterate it for its steps)."""
+    if type(task).expert is None:
+        raise ValueError(f"task {type(task).name!r} has no scripted expert")
+    return Rollout(task, lambda: expert_policy(task, seed), seed, settle=settle, observe_every_step=True)
 
 
 def expert_chunk(task, seed: int, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP,
@@ -84,11 +63,11 @@ def expert_chunk(task, seed: int, frames: int = PAPER_FRAMES, stride: int = STEP
     in the chunk time base: rgb, xyz, robot_mask, valid (T, H, W[, 3]), ee_pose (T, 7), state (T, D), success, length.
     This is the ground-truth 4D future of that seed: the oracle's input and the 4D metrics' truth."""
     conv = ee_converter(task)
-    run = ExpertRun(task, seed)
+    run = expert_rollout(task, seed)
     obs_seen, ee = [], []
-    for obs, action, result in run:
-        obs_seen.append(obs)
-        ee.append(conv.from_native(action, result.obs))
+    for step in run:
+        obs_seen.append(step.obs)
+        ee.append(conv.from_native(step.action, step.result.obs))
     fi, ai = chunk_indices(len(ee), frames, stride, start)
     picked = [obs_seen[i] for i in fi]
     if picked[0].rgb is None:

@@ -3,28 +3,26 @@
 An `ee_pose` action is an end-effector target in the world frame plus the gripper:
     [x, y, z, rx, ry, rz, gripper]   position in metres, rotation as an axis-angle vector,
                                      gripper -1 = open, +1 = closed
-and each chunk step is held for `steps_per_chunk_step` control steps (2 by default: 49 chunk steps
-cover 98 control steps, about 5 s at 20 Hz). Each simulator's own controller executes it:
+and each chunk step is held for STEPS_PER_CHUNK_STEP control steps (2: 49 chunk steps cover 98
+control steps, about 5 s at 20 Hz); the constants are the contract's (harness/core/api.py). Each
+simulator's own controller executes it (the episode loop, tasks/rollout.py, calls the converter):
   - ManiSkill (pd_joint_pos): inverse kinematics of the target (SAPIEN's Pinocchio model, from the
     current joint positions) -> joint-position targets;
   - robosuite (OSC delta pose): the pose error scaled to OSC's delta ranges (5 cm, 0.5 rad per step).
 `expert_ee_chunk` turns an expert episode into this convention, so recorded demos from both
-simulators share one action space.
+simulators share one action space; `replay_chunk` executes such a chunk open loop.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+import weakref
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from harness.api import Observation, TaskSpec
-from tasks.base import StepResult, Task
+from harness.core.api import EE_CONTROL, STEPS_PER_CHUNK_STEP, ActionChunk, Observation, Policy
+from tasks.base import Task
 
-EE_CONTROL = "ee_pose"
-STEPS_PER_CHUNK_STEP = 2
 OSC_POS_SCALE, OSC_ROT_SCALE = 0.05, 0.5  # robosuite's default OSC output limits per step
 
 
@@ -67,6 +65,11 @@ class ManiSkillEE:
                                                         eps=1e-5, max_iterations=100)
         return np.r_[q[:self.arm], -a[6]].astype(np.float32)  # ManiSkill's gripper: +1 open, -1 closed
 
+    @staticmethod
+    def position(obs: Observation) -> np.ndarray:
+        """Where the end effector (the TCP) is, world frame."""
+        return np.asarray(obs.privileged["tcp_pose"][:3], np.float32)
+
     def from_native(self, native: np.ndarray, obs_after: Observation) -> np.ndarray:
         """The ee_pose whose execution is this joint target (forward kinematics of the target)."""
         q = self.robot.get_qpos()[0].cpu().numpy().copy()
@@ -90,6 +93,11 @@ class RobosuiteEE:
         drot = np.clip(err / OSC_ROT_SCALE, -1, 1)
         return np.r_[dpos, drot, a[6]].astype(np.float32)
 
+    @staticmethod
+    def position(obs: Observation) -> np.ndarray:
+        """Where the end effector is, world frame."""
+        return np.asarray(obs.privileged["robot0_eef_pos"], np.float32)
+
     def from_native(self, native: np.ndarray, obs_after: Observation) -> np.ndarray:
         """The pose the arm reached under this command (OSC tracks within a step or two)."""
         p = obs_after.privileged
@@ -97,63 +105,49 @@ class RobosuiteEE:
                      native[-1]].astype(np.float32)
 
 
-def ee_converter(task):
+# One converter per simulator instance, made on first use (ManiSkill's builds a kinematic model).
+_CONVERTERS: "weakref.WeakKeyDictionary[Task, object]" = weakref.WeakKeyDictionary()
+
+
+def ee_converter(task: Task):
     """The ee_pose <-> native-action converter of a task's simulator."""
-    return {"maniskill": ManiSkillEE, "robosuite": RobosuiteEE}[task.simulator](task)
+    if task not in _CONVERTERS:
+        _CONVERTERS[task] = {"maniskill": ManiSkillEE, "robosuite": RobosuiteEE}[task.simulator](task)
+    return _CONVERTERS[task]
 
 
-@dataclass(frozen=True)
-class EEOptions:
-    steps_per_chunk_step: int = STEPS_PER_CHUNK_STEP
-
-
-class EEPoseTask:
-    """A task seen through the ee_pose convention: one step = one chunk step = K control steps."""
-
-    def __init__(self, inner: Task, options: EEOptions = EEOptions()) -> None:
-        self.inner, self.k = inner, options.steps_per_chunk_step
-        self.conv = ee_converter(inner)
-        s = inner.spec
-        inf = np.full(7, np.inf, np.float32)
-        self.spec = TaskSpec(name=s.name, simulator=s.simulator, robot=s.robot, instruction=s.instruction,
-                             horizon=math.ceil(s.horizon / self.k), control=EE_CONTROL, action_dim=7,
-                             action_low=-inf, action_high=inf, control_dt=s.control_dt * self.k,
-                             proprio_dim=s.proprio_dim, image_size=s.image_size)
-        self._obs: Observation | None = None
-
-    def reset(self, seed: int) -> Observation:
-        self._obs = self.inner.reset(seed)
-        return self._obs
-
-    def step(self, action: np.ndarray, observe: bool = True) -> StepResult:
-        a = np.asarray(action, np.float32).reshape(-1)
-        result = None
-        for i in range(self.k):
-            result = self.inner.step(self.conv.native(a, self._obs), observe=observe and i == self.k - 1)
-            self._obs = result.obs
-            if result.success:
-                break
-        return result
-
-
-def expert_ee_chunk(inner: Task, seed: int, k: int = STEPS_PER_CHUNK_STEP) -> tuple[np.ndarray, bool]:
+def expert_ee_chunk(task: Task, seed: int, k: int = STEPS_PER_CHUNK_STEP) -> tuple[np.ndarray, bool]:
     """Run the task's expert in its native control and express the episode as an ee_pose chunk
     (one row per chunk step: the target of every k-th control step). Returns (chunk, success)."""
-    from tasks.chunks import ExpertRun
+    from tasks.chunks import expert_rollout
 
-    conv = ee_converter(inner)
-    run = ExpertRun(inner, seed)
-    targets = [conv.from_native(native, r.obs) for _, native, r in run]
-    success = run.success
+    conv = ee_converter(task)
+    run = expert_rollout(task, seed)
+    targets = [conv.from_native(s.action, s.result.obs) for s in run]
     rows = targets[k - 1::k]
     if len(targets) % k:
         rows.append(targets[-1])
-    return np.stack(rows), success
+    return np.stack(rows), run.success
 
 
-def replay_chunk(player: EEPoseTask, seed: int, chunk: np.ndarray, hold: int = 10) -> bool:
-    """Execute a chunk open loop from `seed`, then hold its last target for `hold` chunk steps (a
-    chunk's end is a pose to stay at, as a robot does when its plan runs out). Returns success."""
-    player.reset(seed)
-    rows = list(chunk) + [chunk[-1]] * hold
-    return any(player.step(row).success for row in rows[:player.spec.horizon])
+class ReplayPolicy(Policy):
+    """An ee_pose chunk executed open loop, then its last target held (a chunk's end is a pose to stay
+    at, as a robot does when its plan runs out)."""
+
+    def __init__(self, chunk: np.ndarray, dt: float, hold: int = 10) -> None:
+        self.chunk, self.dt, self.hold, self.done = np.asarray(chunk, np.float32), dt, hold, False
+
+    def act(self, obs: Observation) -> ActionChunk:
+        rows = np.repeat(self.chunk[-1:], self.hold, 0) if self.done else self.chunk
+        self.done = True
+        return ActionChunk(rows, EE_CONTROL, self.dt)
+
+
+def replay_chunk(task: Task, seed: int, chunk: np.ndarray, hold: int = 10,
+                 k: int = STEPS_PER_CHUNK_STEP) -> bool:
+    """Execute an ee_pose chunk open loop from `seed` (each row k control steps), holding its last
+    target until the horizon. Returns success."""
+    from tasks.rollout import Rollout
+
+    dt = task.spec.control_dt * k
+    return Rollout(task, lambda: ReplayPolicy(chunk, dt, hold), seed).run().success

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.api import CameraSpec
-from harness.errors import HarnessError
-from tasks.importers import PAPER_FRAMES, LeRobotV3, downsample_indices  # noqa: F401  (re-exported)
-from tasks.pointmaps import depth_to_xyz
+from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, CameraSpec, DemoSet
+from harness.core.errors import HarnessError
+from harness.core.geometry import depth_to_xyz
+from tasks.importers import LeRobotV3, downsample_indices  # noqa: F401  (re-exported)
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -49,18 +49,20 @@ def _video_key(task) -> str:
     return f"observation.images.{cam}"
 
 
-def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
+def record_demos(cfg: DemoConfig, cls: type, out: Path, progress=print) -> dict:
+    """Record `cfg.n` successful expert episodes of task class `cls` (registered as `cfg.task`) into `out`."""
     import cv2
     import pandas as pd
 
-    from harness.catalog import TASKS
     from tasks.base import TaskOptions
-    from tasks.chunks import ExpertRun
+    from tasks.chunks import expert_rollout
 
     out = Path(out)
     if (out / "meta" / "info.json").exists():
         raise HarnessError(f"{out} already holds a dataset; choose another --out or remove it")
-    cls = TASKS.get(cfg.task)
+    if cls.name != cfg.task:
+        raise HarnessError(f"DemoConfig.task {cfg.task!r} names another task than class {cls.__qualname__} "
+                           f"({cls.name!r})")
     if cfg.robot not in (None, cls.robot):
         raise HarnessError(f"task {cfg.task!r} runs robot {cls.robot!r}; robot {cfg.robot!r} needs its own "
                            f"task entry (see `harness list tasks`)")
@@ -85,15 +87,15 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
     seed = cfg.seed_start
     try:
         while len(episodes) < cfg.n and seed < cfg.seed_start + attempts:
-            run = ExpertRun(task, seed)
+            run = expert_rollout(task, seed)
             ep_obs, ep_act, ep_ee = [], [], []  # one observation per action: the frame it was chosen on
-            for o, a, r in run:
-                ep_obs.append(o)
-                ep_act.append(a)
-                ep_ee.append(to_ee.from_native(a, r.obs))
+            for step in run:
+                ep_obs.append(step.obs)
+                ep_act.append(step.action)
+                ep_ee.append(to_ee.from_native(step.action, step.result.obs))
             if not run.success:
                 failures.append({"seed": seed, "steps": len(ep_act), "reason": "timeout",
-                                 "policy_info": getattr(run.policy, "episode_info", dict)()})
+                                 "policy_info": run.policy.episode_info()})
                 seed += 1
                 continue
             idx = len(episodes)
@@ -170,7 +172,7 @@ def record_demos(cfg: DemoConfig, out: Path, progress=print) -> dict:
             "geometry": {"depth": "float32 (T, H, W) metres along the optical axis, 0 = no return",
                          "robot_mask": "bool (T, H, W), the simulator's robot segmentation",
                          "intrinsics": "float64 (T, 3, 3) OpenCV", "cam2world": "float64 (T, 4, 4) OpenCV axes",
-                         "xyz": "not stored: tasks.pointmaps.depth_to_xyz(depth, camera), bit-identical"},
+                         "xyz": "not stored: harness.core.geometry.depth_to_xyz(depth, camera), bit-identical"},
         },
     }
     (out / "meta" / "info.json").write_text(json.dumps(info, indent=2))
@@ -195,3 +197,32 @@ def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES, in
     out["xyz"] = np.stack([depth_to_xyz(geo["depth"][i], CameraSpec(geo["intrinsics"][i], geo["cam2world"][i]))
                            for i in sel])
     return out
+
+
+class RecordedDemos(DemoSet):
+    """A folder `record_demos` wrote, as the training set a TrainRequest hands `fit`."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        if not (self.root / "meta" / "info.json").is_file():
+            raise HarnessError(f"{self.root}: no meta/info.json; not a demo folder (record one with `harness demos`)")
+
+    @property
+    def key(self) -> str:
+        # The folder's name is a hash of what recorded it (task, version, seeds, image size).
+        return self.root.name
+
+    @property
+    def path(self) -> Path:
+        return self.root
+
+    @property
+    def instruction(self) -> str:
+        import pandas as pd
+
+        return str(pd.read_parquet(self.root / "meta" / "tasks.parquet").index[0])
+
+    def chunks(self, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> list[dict]:
+        from tasks.chunks import shared_demo_chunks
+
+        return shared_demo_chunks(self.root, frames, stride)

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.errors import HarnessError
-
-PAPER_FRAMES = 49
+from harness.core.api import PAPER_FRAMES
+from harness.core.errors import HarnessError
 
 
 def downsample_indices(length: int, frames: int = PAPER_FRAMES) -> np.ndarray:

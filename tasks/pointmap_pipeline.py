@@ -1,5 +1,6 @@
-"""From depth and cameras to the pointmaps the 4D model learns: XYZ in the first camera's frame,
-normalised as in 4DNeX, and a filter that rejects clips whose camera parameters are corrupt."""
+"""From depth and cameras to the pointmaps the 4D model learns: XYZ in the first camera's frame (the
+4DNeX normalisation itself is harness.core.geometry.fit_4dnex), and a filter that rejects clips whose
+camera parameters are corrupt."""
 
 from __future__ import annotations
 
@@ -8,24 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.api import CameraSpec
-from tasks.pointmaps import depth_to_xyz
-
-
-@dataclass(frozen=True)
-class XYZNorm:
-    """The 4DNeX normalisation of one clip: x_norm = (x - centre) / scale, each axis clipped first."""
-
-    low: np.ndarray  # (3,) per-axis 2nd percentile
-    high: np.ndarray  # (3,) per-axis 98th percentile
-    centre: np.ndarray  # (3,)
-    scale: float  # the largest half-range: one isotropic scale, so shapes are not distorted
-
-    def apply(self, xyz: np.ndarray) -> np.ndarray:
-        return ((np.clip(xyz, self.low, self.high) - self.centre) / self.scale).astype(np.float32)
-
-    def invert(self, xyz_norm: np.ndarray) -> np.ndarray:
-        return (xyz_norm * self.scale + self.centre).astype(np.float32)
+from harness.core.geometry import CameraSpec, depth_to_xyz
 
 
 def camera_problems(camera: CameraSpec, tol: float = 1e-3) -> list[str]:
@@ -52,18 +36,6 @@ def to_first_camera(depth: np.ndarray, cameras: list[CameraSpec]) -> np.ndarray:
         w = depth_to_xyz(d, cam)
         out.append(w @ world2cam0[:3, :3].T + world2cam0[:3, 3])
     return np.stack(out).astype(np.float32)
-
-
-def fit_4dnex(xyz: np.ndarray, lo_pct: float = 2.0, hi_pct: float = 98.0) -> XYZNorm:
-    """Per-axis percentile clip, centre = (min + max) / 2, scale = the largest half-range -> [-1, 1]."""
-    pts = xyz.reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(1)]
-    if not len(pts):
-        raise ValueError("no finite points to normalise")
-    low, high = np.percentile(pts, lo_pct, axis=0), np.percentile(pts, hi_pct, axis=0)
-    centre = (low + high) / 2
-    scale = float(max((high - low).max() / 2, 1e-6))
-    return XYZNorm(low, high, centre, scale)
 
 
 @dataclass

@@ -8,7 +8,7 @@ import gc
 import os
 import tempfile
 
-from harness.errors import SimulatorUnavailable
+from harness.core.errors import SimulatorUnavailable
 
 SETUP_HINT = "run `sudo bash scripts/setup_system.sh` (or see README, Set-up)"
 

@@ -31,3 +31,14 @@ def lift_render():
 
 def harness_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "harness.cli", *args]
+
+
+@pytest.fixture(scope="session")
+def lift_state():
+    """robosuite Lift without cameras (state only: fast)."""
+    from tasks.base import TaskOptions
+    from tasks.robosuite.tasks import Lift
+
+    task = Lift(TaskOptions())
+    yield task
+    task.close()

@@ -1,7 +1,7 @@
 import pytest
 
 from harness.audit import audit, evaluate, format_verdicts
-from harness.errors import ConfigError
+from harness.core.errors import ConfigError
 from harness.results import load_source
 
 # What the paper's prose gets wrong about its own tables (checked by hand against the LaTeX):

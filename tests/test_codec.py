@@ -11,7 +11,7 @@ from methods.common.codec import LightCodec, LightCodecConfig, WanVAECodec
 def videos():
     """Four 9-frame 64x64 clips of an expert episode of robosuite/Lift, in [-1, 1]."""
     from harness.catalog import TASKS
-    from harness.registry import import_target
+    from harness.core.registry import import_target
     from tasks.base import TaskOptions
 
     cls = TASKS.get("robosuite/Lift")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tasks.base import TaskOptions
-from tasks.control import EE_CONTROL, EEPoseTask, expert_ee_chunk, replay_chunk
+from tasks.control import expert_ee_chunk, replay_chunk
 
 SEEDS = [100000, 100001, 100002]
 
@@ -15,12 +15,11 @@ def test_replaying_an_experts_ee_chunk_reproduces_its_success(name):
     from harness.catalog import TASKS
 
     cls = TASKS.get(name)
-    recorder, player = cls(TaskOptions()), EEPoseTask(cls(TaskOptions()))
-    assert player.spec.control == EE_CONTROL and player.spec.action_dim == 7
+    recorder, player = cls(TaskOptions()), cls(TaskOptions())
     for seed in SEEDS:
         chunk, ok = expert_ee_chunk(recorder, seed)
         assert ok, f"the expert itself failed on seed {seed}"
-        assert chunk.shape[1] == 7 and len(chunk) <= player.spec.horizon
+        assert chunk.shape[1] == 7 and 2 * len(chunk) <= player.spec.horizon + 1
         assert replay_chunk(player, seed, chunk), f"{name} seed {seed}: the replayed ee_pose chunk failed"
 
 
@@ -39,18 +38,18 @@ def test_expert_runs_settle_past_their_first_success():
     """An expert run goes on SETTLE_STEPS control steps after its first success (so demos and the
     oracle end where the expert was going, not on the success threshold); settle=0 stops there."""
     from harness.catalog import TASKS
-    from tasks.chunks import SETTLE_STEPS, ExpertRun
+    from tasks.chunks import SETTLE_STEPS, expert_rollout
 
     task = TASKS.get("robosuite/Lift")(TaskOptions())
-    cut = ExpertRun(task, SEEDS[0], settle=0)
-    flags = [r.success for _, _, r in cut]
+    cut = expert_rollout(task, SEEDS[0], settle=0)
+    flags = [s.result.success for s in cut]
     assert cut.success and flags[-1] and not any(flags[:-1])
-    settled = ExpertRun(task, SEEDS[0])
+    settled = expert_rollout(task, SEEDS[0])
     n = sum(1 for _ in settled)
     assert settled.success
     assert n == min(len(flags) + SETTLE_STEPS, task.spec.horizon)
     with pytest.raises(ValueError, match="settle"):
-        ExpertRun(task, SEEDS[0], settle=-1)
+        expert_rollout(task, SEEDS[0], settle=-1)
 
 
 def test_an_expert_run_depends_on_its_seed_alone():
@@ -58,12 +57,12 @@ def test_an_expert_run_depends_on_its_seed_alone():
     another episode. PhysX keeps state across resets of one scene; before ManiSkill tasks rebuilt it
     on each reset, PushCube 100002 after 100007 drifted from step 44 (joints 6 mm off)."""
     from harness.catalog import TASKS
-    from tasks.chunks import ExpertRun
+    from tasks.chunks import expert_rollout
 
     cls = TASKS.get("maniskill/PushCube")
 
     def states(task, seed):
-        return np.stack([obs.proprio for obs, _, _ in ExpertRun(task, seed)])
+        return np.stack([s.obs.proprio for s in expert_rollout(task, seed)])
 
     fresh = states(cls(TaskOptions()), 100002)
     used = cls(TaskOptions())

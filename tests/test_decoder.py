@@ -5,12 +5,13 @@ import pytest
 import torch
 
 from methods.common.fps import farthest_point_sample
+from methods.pointaction.budgets import BUDGETS
 from methods.pointaction.decoder import (DecoderConfig, PointActionDecoder, _windows, augment_points,
-                                         dataset_from_demos, load_decoder, sample_actions, save_decoder, schedulers,
+                                         decoder_dataset, load_decoder, sample_actions, save_decoder, schedulers,
                                          train_decoder, training_loss)
 
 
-def synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4), seed=0):
+def synthetic(n=16, cfg=DecoderConfig(state_dim=4), seed=0):
     """Points that move along a line; the action at each step is where the points' centre goes."""
     rng = np.random.default_rng(seed)
     start = rng.uniform(-0.3, 0.3, (n, 1, 1, 3))
@@ -29,7 +30,7 @@ def test_shapes_and_paper_size():
     noisy = torch.randn(2, cfg.chunk, cfg.action_dim)
     out = model(noisy, torch.tensor([3, 50]), torch.as_tensor(data["robot"]), torch.as_tensor(data["state"]))
     assert out.shape == (2, cfg.chunk, cfg.action_dim)
-    paper = PointActionDecoder(DecoderConfig.preset("paper"))
+    paper = PointActionDecoder(BUDGETS["paper"].decoder)
     n = sum(p.numel() for p in paper.parameters())
     assert len(paper.blocks) == 6 and paper.cfg.hidden == 256 and paper.cfg.n_points == 512
     assert 3e6 < n < 1e7  # six blocks of width 256
@@ -59,7 +60,7 @@ def test_augmentation_keeps_shapes_and_moves_points():
 def test_training_lowers_the_loss_and_sampling_follows_the_points():
     torch.manual_seed(0)
     # 16 episodes x 49 frames x 24 points: the per-point MLP dominates CPU time, so keep it small.
-    cfg, data = synthetic(n=16, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=24))
+    cfg, data = synthetic(n=16, cfg=DecoderConfig(state_dim=4, n_points=24))
     model = PointActionDecoder(cfg)
     model.fit_normalisation(data["actions"], data["state"], data["robot"])
     ddpm, ddim = schedulers(cfg)
@@ -95,7 +96,7 @@ def test_windowed_training_with_noise_draws_and_ema():
     """Demo windows longer than the chunk, several noise draws per example, EMA weights: the loss
     falls, and what is kept is the average (not the last step's weights)."""
     torch.manual_seed(0)
-    cfg, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, noise_draws=3))
+    cfg, data = synthetic(n=8, cfg=DecoderConfig(state_dim=4, n_points=16, chunk=12, noise_draws=3))
     long = {"actions": np.concatenate([data["actions"], data["actions"][:, -4:]], 1),
             "robot": np.concatenate([data["robot"], data["robot"][:, -4:]], 1),
             "state": np.repeat(data["state"][:, None], 16, 1)}
@@ -106,7 +107,7 @@ def test_windowed_training_with_noise_draws_and_ema():
     losses = train_decoder(model, long, steps=80, batch=8)
     assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:10])
     torch.manual_seed(0)
-    raw = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, noise_draws=3,
+    raw = PointActionDecoder(DecoderConfig(state_dim=4, n_points=16, chunk=12, noise_draws=3,
                                                   ema_power=0.0))
     assert train_decoder(raw, long, steps=80, batch=8) == losses  # the same run; only what is saved differs
     assert not torch.equal(model.pos, raw.pos)
@@ -115,7 +116,7 @@ def test_windowed_training_with_noise_draws_and_ema():
 def test_every_ablation_input_runs_through_the_decoder():
     cfg, data = synthetic(n=2)
     for inputs in (("rgb",), ("scene",), ("robot", "scene"), ("rgb", "robot")):
-        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, inputs=inputs))
+        model = PointActionDecoder(DecoderConfig(state_dim=4, inputs=inputs))
         feeds = {"robot": torch.as_tensor(data["robot"]), "scene": torch.as_tensor(data["robot"]) * 2,
                  "rgb": torch.rand(2, cfg.chunk, 3, 32, 32) * 2 - 1}
         out = model(torch.randn(2, cfg.chunk, cfg.action_dim), torch.tensor([1, 2]), feeds,
@@ -123,7 +124,7 @@ def test_every_ablation_input_runs_through_the_decoder():
         assert out.shape == (2, cfg.chunk, cfg.action_dim)
         assert len(model.encoders) == len(inputs)
     with pytest.raises(ValueError, match="missing \\['scene'\\]"):
-        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, inputs=("robot", "scene")))
+        model = PointActionDecoder(DecoderConfig(state_dim=4, inputs=("robot", "scene")))
         model(torch.randn(1, cfg.chunk, cfg.action_dim), torch.tensor([1]), {"robot": feeds["robot"][:1]},
               torch.as_tensor(data["state"][:1]))
     with pytest.raises(ValueError, match="inputs"):
@@ -131,7 +132,7 @@ def test_every_ablation_input_runs_through_the_decoder():
 
 
 def test_frame_width_sets_the_rgb_cnn_and_survives_a_checkpoint(tmp_path):
-    cfg = DecoderConfig.preset("tiny", state_dim=4, inputs=("rgb",), frame_width=8)
+    cfg = DecoderConfig(state_dim=4, inputs=("rgb",), frame_width=8)
     model = PointActionDecoder(cfg)
     convs = [m for m in model.encoders["rgb"].modules() if isinstance(m, torch.nn.Conv2d)]
     assert [c.out_channels for c in convs] == [8, 16, 32]
@@ -198,13 +199,16 @@ def test_fast_fps_picks_the_reference_loops_indices(pickcube_render):
 
 
 def test_dataset_from_recorded_demos(tmp_path):
-    from tasks.demos import DemoConfig, record_demos
+    from methods.pointaction import action_space
+    from tasks.demos import DemoConfig, RecordedDemos, record_demos
+    from tasks.robosuite.tasks import Lift
 
-    record_demos(DemoConfig(task="robosuite/Lift", n=2, image_size=(64, 64)), tmp_path / "demos",
+    record_demos(DemoConfig(task="robosuite/Lift", n=2, image_size=(64, 64)), Lift, tmp_path / "demos",
                  progress=lambda m: None)
-    cfg = DecoderConfig.preset("tiny")
-    data = dataset_from_demos(tmp_path / "demos", ("robot", "scene", "rgb"), cfg.n_points)
-    assert data["robot"].shape == (2, 49, cfg.n_points, 3) and data["actions"].shape == (2, 49, 7)
+    cfg = DecoderConfig()
+    data = decoder_dataset(RecordedDemos(tmp_path / "demos").chunks(), ("robot", "scene", "rgb"), cfg.n_points)
+    assert data["robot"].shape == (2, 49, cfg.n_points, 3)
+    assert data["actions"].shape == (2, 49, action_space.DIM)
     assert data["scene"].shape == (2, 49, cfg.n_points, 3) and data["rgb"].shape == (2, 49, 3, 32, 32)  # RGB down to 32 px
     assert data["state"].shape == (2, 16)
     # the chunk time base: 49 frames 2 control steps apart; the demo ends (success) before the chunk
@@ -217,11 +221,11 @@ def test_dataset_from_recorded_demos(tmp_path):
 def test_bfloat16_training_lowers_the_loss_and_leaves_float32_weights():
     """train_dtype "bfloat16": the same steps with bfloat16 products; weights stay float32, the
     forwards are plain again afterwards, and the run differs from float32's only by rounding."""
-    _, data = synthetic(n=8, cfg=DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12))
+    _, data = synthetic(n=8, cfg=DecoderConfig(state_dim=4, n_points=16, chunk=12))
     runs = {}
     for dtype in ("float32", "bfloat16"):
         torch.manual_seed(0)
-        model = PointActionDecoder(DecoderConfig.preset("tiny", state_dim=4, n_points=16, chunk=12, train_dtype=dtype))
+        model = PointActionDecoder(DecoderConfig(state_dim=4, n_points=16, chunk=12, train_dtype=dtype))
         runs[dtype] = (model, train_decoder(model, data, steps=80, batch=8))
     model, losses = runs["bfloat16"]
     assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:10])

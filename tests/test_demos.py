@@ -22,7 +22,9 @@ V3_EPISODE_COLUMNS = {"episode_index", "tasks", "length", "data/chunk_index", "d
 @pytest.fixture(scope="module", params=["robosuite/Lift", "maniskill/PickCube"])
 def dataset(request, tmp_path_factory):
     out = tmp_path_factory.mktemp("demos") / request.param.replace("/", "_")
-    result = record_demos(DemoConfig(task=request.param, n=3), out, progress=lambda m: None)
+    from harness.catalog import TASKS
+
+    result = record_demos(DemoConfig(task=request.param, n=3), TASKS.get(request.param), out, progress=lambda m: None)
     return request.param, out, result
 
 
@@ -112,11 +114,13 @@ def test_recorded_pointmaps_put_table_pixels_on_the_table_plane(dataset):
 
 
 def test_refuses_to_overwrite(dataset):
-    from harness.errors import HarnessError
+    from harness.core.errors import HarnessError
 
     name, root, _ = dataset
     with pytest.raises(HarnessError, match="already holds a dataset"):
-        record_demos(DemoConfig(task=name, n=1), root)
+        from harness.catalog import TASKS
+
+        record_demos(DemoConfig(task=name, n=1), TASKS.get(name), root)
 
 
 def test_robomimic_reader_reads_the_documented_layout(dataset, tmp_path):
@@ -143,7 +147,7 @@ def test_robomimic_reader_reads_the_documented_layout(dataset, tmp_path):
 
 
 def test_lerobot_reader_refuses_other_versions(tmp_path):
-    from harness.errors import HarnessError
+    from harness.core.errors import HarnessError
     from tasks.importers import LeRobotV3
 
     (tmp_path / "meta").mkdir()

@@ -29,7 +29,7 @@ def test_learned_depth_beats_the_mean_and_round_trips(data, tmp_path):
     (rgb, depth), (test_rgb, test_depth) = data
     assert (depth == 0).any() and (depth > 0).mean() > 0.8
     torch.manual_seed(0)
-    net = LearnedDepth(DepthNetConfig.preset("tiny"))
+    net = LearnedDepth(DepthNetConfig())
     losses = net.fit(rgb, depth, steps=150, batch=16, seed=0)
     assert len(losses) == 150 and np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
     pred = net.predict(test_rgb)
@@ -58,12 +58,10 @@ def test_fit_is_deterministic_given_seed(data):
 
 
 def test_bad_inputs_and_metric():
-    net = LearnedDepth(DepthNetConfig.preset("small"))
+    net = LearnedDepth(DepthNetConfig(model="small", width=16, levels=3))
     with pytest.raises(ValueError, match="divisible by 8"):
         net.predict(np.zeros((1, 30, 30, 3), np.uint8))
     with pytest.raises(ValueError, match="does not match"):
         net.fit(np.zeros((2, 32, 32, 3), np.uint8), np.ones((2, 16, 16), np.float32))
-    with pytest.raises(ValueError, match="unknown DepthNetConfig size"):
-        DepthNetConfig.preset("huge")
     truth = np.array([[1.0, 2.0, 0.0]])
     assert abs_rel(np.array([[1.5, 2.0, 9.0]]), truth) == pytest.approx(0.25)

@@ -84,15 +84,17 @@ def test_bfloat16_by_name_on_a_cpu_without_its_kernels_warns(monkeypatch):
 
 @pytest.mark.parametrize("kernels", [True, False])
 def test_the_small_budget_resolves_auto_before_its_parts_are_keyed(monkeypatch, kernels):
+    from dataclasses import replace
+
     from methods.common import low_precision as lp
-    from methods.pointaction.method import BUDGETS, PRECISION_KEYS, resolved_precisions
+    from methods.pointaction.budgets import BUDGETS
 
     monkeypatch.setattr(lp, "bf16_kernels", lambda: kernels)
-    for part in ("decoder", "world"):
-        spec = BUDGETS["small"][part]
-        out = resolved_precisions(spec)
-        assert [k for k in spec if k in PRECISION_KEYS and spec[k] == "auto"]  # the budget does say "auto"
-        assert {k: v for k, v in out.items() if k not in PRECISION_KEYS} == \
-            {k: v for k, v in spec.items() if k not in PRECISION_KEYS}
-        # With the kernels, the spec is the one version 13's parts were keyed by ("bfloat16").
-        assert all(out[k] == ("bfloat16" if kernels else "float32") for k in PRECISION_KEYS if k in spec)
+    budget = BUDGETS["small"]
+    assert budget.precision == "auto"  # the budget does say "auto"
+    out = budget.for_this_machine()
+    want = "bfloat16" if kernels else "float32"
+    assert (out.precision, out.decoder.train_dtype, out.world.codec_train_dtype, out.world.dit_train_dtype) == (want,) * 4
+    # nothing else changes (with the kernels, the parts are keyed as version 13's were: "bfloat16")
+    assert replace(out.decoder, train_dtype=budget.decoder.train_dtype) == budget.decoder
+    assert replace(out.world, codec_train_dtype="float32", dit_train_dtype="float32") == budget.world

@@ -1,6 +1,6 @@
 import numpy as np
 
-from harness.api import Observation, TaskSpec
+from harness.core.api import Episode, Observation, TaskSpec
 from methods.reference.random_policy import RandomConfig, RandomMethod
 
 
@@ -16,15 +16,15 @@ def obs():
 
 def test_random_policy_depends_only_on_the_episode_seed():
     m = RandomMethod(RandomConfig(chunk=3))
-    a = [m.policy(spec(), 7).act(obs()).actions for _ in range(2)]
-    b = m.policy(spec(), 8).act(obs()).actions
+    a = [m.policy(spec(), Episode(7)).act(obs()).actions for _ in range(2)]
+    b = m.policy(spec(), Episode(8)).act(obs()).actions
     assert a[0].shape == (3, 4) and np.array_equal(a[0], a[1]) and not np.array_equal(a[0], b)
     assert (np.abs(a[0]) <= 1).all()
 
 
 def test_policies_are_fresh_per_episode():
     m = RandomMethod()
-    p1, p2 = m.policy(spec(), 1), m.policy(spec(), 1)
+    p1, p2 = m.policy(spec(), Episode(1)), m.policy(spec(), Episode(1))
     assert p1 is not p2 and p1.rng is not p2.rng
 
 

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tasks.pointmaps import project
+from harness.core.geometry import project
 
 DATA = Path(__file__).parent / "data"
 SEEDS = [100000, 100001, 100002, 100003, 100004]

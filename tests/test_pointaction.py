@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from harness.errors import ConfigError, IncompatibleError
+from harness.core.errors import ConfigError, IncompatibleError
 from harness.runner import RunOptions, plan, run
 from methods.pointaction import action_space
 from methods.pointaction.method import VARIANTS, PointActionConfig
@@ -62,7 +62,7 @@ def test_world_model_trains_saves_and_loads_bit_exact(tmp_path):
     xyz = rng.normal(size=(3, 9, 32, 32, 3)).astype(np.float32)
     xyz[0, 0, 0, 0] = np.nan  # a pixel without a depth return
     torch.manual_seed(0)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=3, joint_steps=3, spatial_factor=8))
+    wm = PointWorldModel(WorldModelConfig(codec_steps=3, rgb_steps=3, joint_steps=3, spatial_factor=8))
     out = wm.fit(rgb, xyz, ["lift the cube"] * 3)
     assert np.isfinite(out["joint_loss"]).all() and wm.lora
     lora = [n for n, p in wm.dit.named_parameters() if p.requires_grad]
@@ -84,12 +84,13 @@ def test_world_model_training_does_not_depend_on_what_the_process_drew_before(tm
     """A worker may have trained or run anything before it builds a world model: the same seed gives
     the same checkpoint."""
     from methods.pointaction.method import _train_world
+    from methods.pointaction.world_model import WorldModelConfig
 
     rng = np.random.default_rng(0)
     c2w = np.eye(4)
     clips = [{"rgb": rng.integers(0, 255, (9, 32, 32, 3)).astype(np.uint8),
               "xyz": rng.normal(size=(9, 32, 32, 3)).astype(np.float32), "cam2world": c2w} for _ in range(2)]
-    spec = dict(preset="tiny", codec_steps=2, rgb_steps=2, joint_steps=2, spatial_factor=8)
+    spec = WorldModelConfig(codec_steps=2, rgb_steps=2, joint_steps=2, spatial_factor=8)
     for name, state in (("a", 1), ("b", 2)):
         torch.manual_seed(state)  # another history of global draws
         torch.rand(state * 7)
@@ -99,7 +100,7 @@ def test_world_model_training_does_not_depend_on_what_the_process_drew_before(tm
 
 
 def test_first_frame_referencing_round_trips_and_zeroes_what_does_not_move():
-    from methods.pointaction.world_model import compand, expand, fit_motion_scale, referenced, unreferenced
+    from methods.pointaction.world_geometry import compand, expand, fit_motion_scale, referenced, unreferenced
 
     v = torch.rand(2, 3, 9, 8, 8) * 2 - 1
     v[:, :, 5:] = v[:, :, :1]  # frames 5.. equal the first: nothing moved
@@ -118,9 +119,9 @@ def test_first_frame_referencing_round_trips_and_zeroes_what_does_not_move():
 
 
 def test_generated_points_onto_viewing_rays_only_remove_error():
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import camera_rays, onto_rays
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays, onto_rays
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(0)
     c2w = np.eye(4)
@@ -137,9 +138,10 @@ def test_generated_points_onto_viewing_rays_only_remove_error():
 
 
 def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_path):
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(1)
     cam = CameraSpec(np.array([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]), np.eye(4))
@@ -147,7 +149,7 @@ def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_
                     for _ in range(2)]).astype(np.float32)
     rgb = rng.integers(0, 255, (2, 9, 32, 32, 3)).astype(np.uint8)
     torch.manual_seed(0)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+    wm = PointWorldModel(WorldModelConfig(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
                                                  codec_reference=True))
     wm.fit(rgb, xyz, ["lift the cube"] * 2)
     _, x = wm.generate(rgb[0, 0], xyz[0, 0], "lift the cube", 9, seed=0, camera=cam)
@@ -161,10 +163,10 @@ def test_world_model_with_a_reference_codec_generates_onto_the_cameras_rays(tmp_
 def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_path):
     """xyz_coding 'ray-depth': later frames are log depth ratios along the fixed camera's rays, so a
     generated point is on its pixel's ray by construction; a reload generates the same bits."""
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import (PointWorldModel, WorldModelConfig, camera_rays,
-                                                 fixed_camera_origin, log_depth_ratio)
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays, fixed_camera_origin, log_depth_ratio
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(2)
     c2w = np.eye(4)
@@ -182,7 +184,7 @@ def test_ray_depth_world_model_keeps_still_pixels_and_generates_on_the_rays(tmp_
         fixed_camera_origin(moved)
     rgb = rng.integers(0, 255, (2, 9, 32, 32, 3)).astype(np.uint8)
     torch.manual_seed(0)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+    wm = PointWorldModel(WorldModelConfig(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
                                                  xyz_coding="ray-depth"))
     with pytest.raises(ValueError, match="cam2world"):
         wm.fit(rgb, xyz, ["lift the cube"] * 2)
@@ -203,9 +205,10 @@ def test_log_depth_world_model_codes_every_depth_to_the_same_relative_precision(
     """xyz_coding 'log-depth': later frames as the log ratio of each pixel's depth to the reference's
     (here the demos' median scene), linear in [-1, 1]: an arm coming 10x nearer in front of a far floor is
     coded as far from the ends as a small move, decoded on the rays, and a reload generates the same bits."""
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(4)
     c2w = np.eye(4)
@@ -218,7 +221,7 @@ def test_log_depth_world_model_codes_every_depth_to_the_same_relative_precision(
     xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
     rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
     fit = dict(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", xyz_coding="log-depth", xyz_reference="scene", **fit))
+    wm = PointWorldModel(WorldModelConfig(xyz_coding="log-depth", xyz_reference="scene", **fit))
     with pytest.raises(ValueError, match="cam2world"):
         wm.fit(rgb, xyz, ["pick the cube"] * 3)
     torch.manual_seed(0)
@@ -241,9 +244,9 @@ def test_log_depth_world_model_codes_every_depth_to_the_same_relative_precision(
 def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_moved(tmp_path):
     """xyz_reference 'scene': later frames are coded as changes from the demos' median first frame, so
     a clip whose object leaves for the bare scene codes zero there (first-frame coding codes the move)."""
-    from harness.api import CameraSpec
+    from harness.core.api import CameraSpec
     from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(3)
     c2w = np.eye(4)
@@ -257,7 +260,7 @@ def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_mo
     rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
     poses = np.stack([c2w] * 3)
     fit = dict(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", xyz_reference="scene", dit_prediction="sample",
+    wm = PointWorldModel(WorldModelConfig(xyz_reference="scene", dit_prediction="sample",
                                                  latent_stats="position", **fit))
     with pytest.raises(ValueError, match="cam2world"):
         wm.fit(rgb, xyz, ["push the cube"] * 3)
@@ -272,7 +275,7 @@ def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_mo
     z_rgb, z_xyz = wm.encode(rgb, xyz)  # centred at each latent frame and place (latent_stats "position")
     assert np.shape(wm.stats["xyz_mean"]) == tuple(z_xyz.shape[1:]) and np.shape(wm.stats["xyz_std"]) == (8,)
     assert z_rgb.mean(0).abs().max() < 1e-4 and z_xyz.mean(0).abs().max() < 1e-4
-    first = PointWorldModel(WorldModelConfig.preset("tiny", **fit))
+    first = PointWorldModel(WorldModelConfig(**fit))
     first.fit(rgb, xyz, ["push the cube"] * 3, cam2world=poses)
     assert first._coded(rgb, xyz)[1][:, :, 1:].abs().max() > 0.5
     _, x = wm.generate(rgb[0, 0], xyz[0, 0], "push the cube", 9, seed=0, camera=cam)
@@ -292,8 +295,8 @@ def test_scene_referenced_world_model_codes_where_things_are_not_how_far_they_mo
 
 
 def test_snap_to_background_puts_in_between_depths_on_a_surface():
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import camera_rays, snap_to_background, static_background
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays, snap_to_background, static_background
 
     cam = CameraSpec(np.array([[10.0, 0, 3], [0, 10.0, 0.5], [0, 0, 1]]), np.eye(4))
     origin, rays = camera_rays(cam, (1, 6))
@@ -316,9 +319,10 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
     """A fixed camera's demos give the static background (the farthest depth each pixel shows); with
     background_snap on, generated points are on a surface or left as generated, and a reload generates
     the same bits."""
-    from harness.api import CameraSpec
-    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig, camera_rays
-    from tasks.pointmaps import depth_to_xyz
+    from harness.core.api import CameraSpec
+    from methods.pointaction.world_geometry import camera_rays
+    from methods.pointaction.world_model import PointWorldModel, WorldModelConfig
+    from harness.core.geometry import depth_to_xyz
 
     rng = np.random.default_rng(3)
     c2w = np.eye(4)
@@ -329,7 +333,7 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
     xyz = np.stack([[depth_to_xyz(d, cam) for d in clip] for clip in depth]).astype(np.float32)
     rgb = rng.integers(0, 255, (3, 9, 32, 32, 3)).astype(np.uint8)
     torch.manual_seed(0)
-    wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
+    wm = PointWorldModel(WorldModelConfig(codec_steps=3, rgb_steps=2, joint_steps=2, spatial_factor=8,
                                                  background_snap=0.3))
     wm.fit(rgb, xyz, ["lift the cube"] * 3, cam2world=np.stack([c2w] * 3))
     origin, rays = camera_rays(cam, (32, 32))
@@ -364,7 +368,8 @@ def test_world_model_snaps_onto_its_demos_background_and_keeps_it_in_the_checkpo
 
 
 def test_still_colour_snap_keeps_the_first_frames_points_where_the_colour_did_not_change():
-    from methods.pointaction.world_model import WorldModelConfig, still_colour_snap
+    from methods.pointaction.world_geometry import still_colour_snap
+    from methods.pointaction.world_model import WorldModelConfig
 
     rng = np.random.default_rng(0)
     rgb = np.full((1, 3, 4, 5, 3), 100, np.uint8)
@@ -386,7 +391,8 @@ def test_still_colour_snap_keeps_the_first_frames_points_where_the_colour_did_no
 def test_still_colour_snap_can_leave_pixels_whose_generated_depth_moved_far():
     """max_log_depth: a pixel of unchanged colour keeps its generated point where that point's depth is
     beyond the log ratio from the first frame's (an arm of the floor's colour that came in front of it)."""
-    from methods.pointaction.world_model import WorldModelConfig, still_colour_snap
+    from methods.pointaction.world_geometry import still_colour_snap
+    from methods.pointaction.world_model import WorldModelConfig
 
     origin = np.zeros(3)
     first = np.zeros((1, 1, 1, 3, 3), np.float32)
@@ -431,7 +437,7 @@ def test_world_model_dit_stages_can_multiply_in_bfloat16(monkeypatch):
     for dtype in ("float32", "bfloat16"):
         calls["n"], calls["stage"] = {}, "codec"
         torch.manual_seed(0)
-        wm = PointWorldModel(WorldModelConfig.preset("tiny", codec_steps=2, rgb_steps=2, joint_steps=2,
+        wm = PointWorldModel(WorldModelConfig(codec_steps=2, rgb_steps=2, joint_steps=2,
                                                      spatial_factor=8, dit_train_dtype=dtype))
         out = wm.fit(rgb, xyz, ["lift the cube"] * 2, log=log)
         assert np.isfinite(out["joint_loss"]).all()
@@ -446,27 +452,29 @@ def test_world_model_dit_stages_can_multiply_in_bfloat16(monkeypatch):
         assert all(p.dtype == torch.float32 for p in wm.dit.parameters())
         assert not [m for m in wm.dit.modules() if "forward" in m.__dict__]
     with pytest.raises(ValueError, match="dit_train_dtype 'half'"):
-        WorldModelConfig.preset("tiny", dit_train_dtype="half")
+        WorldModelConfig(dit_train_dtype="half")
 
 
 def test_world_model_dit_size_can_differ_from_the_codecs():
+    from dataclasses import replace
+
     from methods.pointaction.world_model import WorldModelConfig
 
-    small = WorldModelConfig.preset("small")
+    small = WorldModelConfig(model="small", codec_channels=32)
     assert small.video().layers == 8 and small.video().latent_channels == small.latent_channels
-    mixed = WorldModelConfig.preset("small", dit="tiny")
+    mixed = replace(small, dit="tiny")
     assert mixed.video().layers == 4 and mixed.codec() == small.codec()
     with pytest.raises(ValueError, match="dit 'tny'"):
-        WorldModelConfig.preset("small", dit="tny")
-    assert WorldModelConfig.preset("small", codec_loss="l1").codec().loss == "l1"
+        replace(small, dit="tny")
+    assert replace(small, codec_loss="l1").codec().loss == "l1"
     with pytest.raises(ValueError, match="codec_loss 'l2'"):
-        WorldModelConfig.preset("small", codec_loss="l2")
-    assert WorldModelConfig.preset("small", dit_prediction="sample").video().prediction == "sample"
+        replace(small, codec_loss="l2")
+    assert replace(small, dit_prediction="sample").video().prediction == "sample"
     assert small.video().prediction == "velocity"  # what a real Wan / LVP checkpoint outputs
     with pytest.raises(ValueError, match="dit_prediction 'x0'"):
-        WorldModelConfig.preset("small", dit_prediction="x0")
+        replace(small, dit_prediction="x0")
     with pytest.raises(ValueError, match="lr_schedule 'linear'"):
-        WorldModelConfig.preset("small", lr_schedule="linear")
+        replace(small, lr_schedule="linear")
 
 
 def test_world_model_cosine_schedule_anneals_the_dit_stages(monkeypatch):
@@ -553,14 +561,17 @@ def test_oracle_episode_end_to_end_and_resume_without_retraining(tmp_path):
     assert again.ran == 0 and again.skipped == 1 and trained[0].stat().st_mtime_ns == stamp
     assert len(list((tmp_path / "cache" / "demos").iterdir())) == 1
     # Fitting the same config anew finds its parts in the cache and so never reads the demos.
-    from harness.training import TrainRequest
+    from harness.core.api import TrainRequest
+    from harness.training import parts_cache
     from methods.pointaction.method import PointActionMethod
+    from tasks.demos import RecordedDemos
 
     done = json.loads(trained[0].read_text())
     assert "load_demos_s" in done["timings"]  # the first fit built the decoder from them
     refit = PointActionMethod(PointActionConfig(**done["config"])).fit(TrainRequest(
-        task=done["task"], demos=Path(done["demos"]), out=tmp_path / "refit", cache=tmp_path / "cache" / "components",
-        image_size=tuple(done["image_size"]), seed=done["train_seeds"][0], log=lambda m: None))
+        task=done["task"], demos=RecordedDemos(Path(done["demos"])), parts=parts_cache(tmp_path / "cache"),
+        out=tmp_path / "refit", image_size=tuple(done["image_size"]), seed=done["train_seeds"][0],
+        log=lambda m: None))
     assert refit == {}
     assert json.loads((tmp_path / "refit" / "components.json").read_text())["parts"] == meta["parts"]
 
@@ -592,3 +603,13 @@ def test_training_in_worker_processes_reports_each_units_failure(tmp_path):
     for u, _, err in out:
         assert err and u.task in err
     assert not list((tmp_path / "run").glob("artifacts/train-*/trained.json"))
+
+
+def test_segmenter_sam3_is_refused_when_the_suite_is_planned(tmp_path):
+    """Without SAM 3's package and weights, `segmenter: sam3` is refused before any part trains."""
+    f = tmp_path / "s.yaml"
+    f.write_text(SUITE.format(demos=", demos: 2").replace(
+        "variant: oracle-4d, config: {variant: oracle-4d}", "variant: sam3, config: {variant: xyz-robot, segmenter: sam3}"))
+    with pytest.raises(IncompatibleError, match=r"segmenter 'sam3': SAM 3 is not installed.*segmenter 'learned'"):
+        plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
+    assert not (tmp_path / "cache").exists()

@@ -1,7 +1,8 @@
 import numpy as np
 
-from harness.api import CameraSpec
-from tasks.pointmap_pipeline import camera_problems, filter_clips, fit_4dnex, to_first_camera
+from harness.core.api import CameraSpec
+from harness.core.geometry import fit_4dnex
+from tasks.pointmap_pipeline import camera_problems, filter_clips, to_first_camera
 
 
 def cam(height=1.0, f=50.0, x=0.0):

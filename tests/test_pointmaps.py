@@ -1,7 +1,7 @@
 import numpy as np
 
-from harness.api import CameraSpec
-from tasks.pointmaps import depth_to_xyz, gl_to_cv, project
+from harness.core.api import CameraSpec
+from harness.core.geometry import depth_to_xyz, gl_to_cv, project
 
 
 def look_down_camera(height=1.0):

@@ -12,7 +12,7 @@ import torch
 
 @pytest.fixture(scope="module")
 def wan_folder(tmp_path_factory):
-    from methods.pointaction.world_model import save_tiny_pretrained
+    from methods.pointaction.pretrained import save_tiny_pretrained
 
     return save_tiny_pretrained(tmp_path_factory.mktemp("wan"))
 
@@ -27,7 +27,7 @@ def _clips():
 def _config(folder, **over):
     from methods.pointaction.world_model import WorldModelConfig
 
-    return WorldModelConfig.preset("tiny", pretrained=str(folder), xyz_coding="absolute", rgb_steps=0, joint_steps=3,
+    return WorldModelConfig(pretrained=str(folder), xyz_coding="absolute", rgb_steps=0, joint_steps=3,
                                    **over)
 
 
@@ -63,9 +63,9 @@ def test_pretrained_world_model_refuses_codings_a_wan_vae_cannot_take(wan_folder
     from methods.pointaction.world_model import WorldModelConfig
 
     with pytest.raises(ValueError, match="xyz_coding 'absolute'.*given: \\{'xyz_coding': 'log-depth'"):
-        WorldModelConfig.preset("tiny", pretrained=str(wan_folder), xyz_coding="log-depth")
+        WorldModelConfig(pretrained=str(wan_folder), xyz_coding="log-depth")
     with pytest.raises(ValueError, match="dit_prediction"):
-        WorldModelConfig.preset("tiny", pretrained=str(wan_folder), xyz_coding="absolute", dit_prediction="sample")
+        WorldModelConfig(pretrained=str(wan_folder), xyz_coding="absolute", dit_prediction="sample")
 
 
 def test_pretrained_folder_without_a_transformer_is_named(tmp_path):
@@ -113,7 +113,7 @@ def test_a_suite_fine_tunes_the_world_model_from_a_pretrained_folder(wan_folder,
     from the folder (its VAE and transformer, adapters trained), one generated-points episode; the part's
     key depends on the folder's configs, and the unit on the config's `pretrained`."""
     from harness.runner import RunOptions, plan, run
-    from harness.units import config_dict
+    from harness.core.identity import config_dict
     from methods.pointaction.method import PointActionConfig
 
     assert "pretrained" not in config_dict(PointActionConfig())  # at its default: not in any unit id

@@ -49,7 +49,7 @@ def test_unseen_tasks_run_only_in_ood_task():
         assert TASKS.get(n).regimes == ("id", "ood-env")
     for n in SIM15_UNSEEN:
         assert TASKS.get(n).regimes == ("ood-task",)
-    from harness.errors import ConfigError
+    from harness.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match="does not support regime 'id'"):
         TASKS.get("robosuite/StackSwap")(TaskOptions(regime="id"))

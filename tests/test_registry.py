@@ -1,8 +1,8 @@
 import pytest
 
-from harness.api import Method
 from harness.catalog import METHODS, SUITES, TASKS
-from harness.registry import DuplicateNameError, Registry, UnknownNameError
+from harness.core.api import Method
+from harness.core.registry import DuplicateNameError, Registry, UnknownNameError
 
 
 class Base:
@@ -71,7 +71,7 @@ def test_builtin_registries_resolve():
 def test_entry_point_plugins_are_loaded(monkeypatch):
     from importlib.metadata import EntryPoint
 
-    import harness.registry as registry_mod
+    import harness.core.registry as registry_mod
 
     ep = EntryPoint(name="plugin-method", value="methods.reference.random_policy:RandomMethod",
                     group="harness.methods")

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from harness.errors import StoreError
+from harness.core.errors import StoreError
 from harness.results import read_cells_file
 
 GOOD = {"source": "paper", "method": "m", "variant": None, "task": "t", "regime": "id",

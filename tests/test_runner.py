@@ -1,6 +1,7 @@
 """End to end on the real simulators: the smoke suite's ci profile, resume, determinism."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -19,6 +20,15 @@ def smoke_run(tmp_path_factory):
 
 def strip(records):
     return {r["unit_id"]: {k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records}
+
+
+def test_the_smoke_run_passes_its_committed_reference(smoke_run):
+    """The control of tests/test_mutation.py: unbroken, the same check finds no regression."""
+    from harness.check import compare_runs, reference_for
+
+    refs = Path(__file__).resolve().parent.parent / "results" / "reference" / "ci"
+    checks = compare_runs(reference_for(smoke_run[0], refs), smoke_run[0])
+    assert checks and not [c for c in checks if c.regression]
 
 
 def test_smoke_ci_expert_succeeds_and_random_fails(smoke_run):
@@ -77,7 +87,7 @@ def test_workers_building_one_part_at_once_build_it_once(tmp_path):
     import time
     from concurrent.futures import ThreadPoolExecutor
 
-    from harness.training import atomic_dir
+    from harness.parts import atomic_dir
 
     builds = []
 
@@ -99,7 +109,7 @@ def test_a_worker_told_not_to_wait_is_refused_a_part_being_built_and_reuses_it_o
     import threading
     import time
 
-    from harness.training import PartBusy, atomic_dir, parts_busy_raise
+    from harness.parts import PartBusy, atomic_dir, parts_busy_raise
 
     started, builds = threading.Event(), []
 
@@ -125,7 +135,8 @@ def test_a_worker_told_not_to_wait_is_refused_a_part_being_built_and_reuses_it_o
 def test_a_unit_whose_demos_another_worker_is_recording_comes_back_busy_and_untrained(tmp_path):
     import fcntl
 
-    from harness.training import PartBusy, TrainUnit, demos_folder, lock_file, parts_busy_raise, train_group
+    from harness.parts import PartBusy, lock_file, parts_busy_raise
+    from harness.training import TrainUnit, demos_folder, train_group
 
     u = TrainUnit("id-x", "pointaction", "Ours", {"variant": "xyz-robot"}, "h", "maniskill/PickCube", 1, (64, 64),
                   (0, 1))

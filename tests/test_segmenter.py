@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from harness.errors import HarnessError
+from harness.core.errors import HarnessError
 from methods.pointaction.segmenter import (LearnedSegmenter, OracleSegmenter, SAM3Segmenter, SegmenterConfig,
                                            mask_iou)
 
@@ -13,7 +13,7 @@ from methods.pointaction.segmenter import (LearnedSegmenter, OracleSegmenter, SA
 def frames():
     """Frames and ground-truth robot masks of expert episodes (train: 2 seeds, held out: 1)."""
     from harness.catalog import TASKS
-    from harness.registry import import_target
+    from harness.core.registry import import_target
     from tasks.base import TaskOptions
 
     cls = TASKS.get("robosuite/Lift")
@@ -36,7 +36,7 @@ def frames():
 
 def test_learned_segmenter_learns_the_robot_mask(frames, tmp_path):
     torch.manual_seed(0)
-    seg = LearnedSegmenter(SegmenterConfig.preset("tiny"))
+    seg = LearnedSegmenter(SegmenterConfig())
     rgb, masks = frames["train"]
     test_rgb, test_masks = frames["test"]
     before = mask_iou(seg.segment(test_rgb), test_masks)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.errors import StoreError
+from harness.core.errors import StoreError
 from harness.store import EPISODES, RunStore, load_runs, read_jsonl, validate_records
 
 MANIFEST = {"suite": "s", "suite_version": 1, "suite_sha256": "abc", "profile": "ci"}

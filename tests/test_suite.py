@@ -3,7 +3,7 @@ import textwrap
 import pytest
 
 from harness.catalog import SUITES
-from harness.errors import ConfigError
+from harness.core.errors import ConfigError
 from harness.suite import load_suite, resolve
 
 GOOD = """

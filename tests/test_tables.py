@@ -115,3 +115,42 @@ def test_runs_without_table_results_are_skipped_with_a_reason():
     items = build_all(rs)
     assert all(isinstance(t, Skipped) and t.reason for t in items)
     assert any("simulation" in t.reason for t in items)
+
+
+# A LaTeX macro (\textbf, \mid, ...), a math span ($\pi_0$), or a LaTeX-only spelling (-- or ~).
+LATEX_IN_MD = __import__("re").compile(r"\\|\$[^$]*\$|\\[A-Za-z]+|(?<![-|])--(?![-|])|~")
+
+
+@pytest.mark.parametrize("source", ["paper", str(ROOT / "results" / "ablation-small")])
+def test_markdown_tables_carry_no_latex(tmp_path, source):
+    """Every generated .md is Markdown: bold as **...**, π not $\\pi$, no backslash anywhere."""
+    out = tmp_path / "tables"
+    write_tables([source], out, results_dir=ROOT / "results" / "reference", paper_dir=ROOT / "results" / "paper")
+    mds = sorted(out.rglob("*.md"))
+    assert mds
+    for md in mds:
+        for i, line in enumerate(md.read_text().splitlines(), 1):
+            if set(line) <= set("|-"):  # the header rule |---|---|
+                continue
+            assert not LATEX_IN_MD.search(line), f"{md.name}:{i}: {line}"
+    if source == "paper":
+        per_task = (out / "paper" / "per_task.md").read_text()
+        assert "| **Seen-task Avg.** |" in per_task and "**47.7** ∣ **44.1**" in per_task
+        assert "β1, β2" in (out / "paper" / "hyperparams.md").read_text()
+
+
+def test_committed_markdown_tables_carry_no_backslash():
+    mds = sorted((ROOT / "paper_tables").rglob("*.md"))
+    assert mds and not [p for p in mds if "\\" in p.read_text()]
+
+
+def test_md_text_converts_the_latex_the_tables_use():
+    from harness.tables.base import md_text
+
+    assert md_text(r"\textbf{Seen-task Avg.}") == "**Seen-task Avg.**"
+    assert md_text(r"$\pi_{0.5}$") == "π0.5" and md_text(r"$\pi_0$") == "π0"
+    assert md_text(r"50\% of GR00T~N1.5") == "50% of GR00T N1.5"
+    assert md_text(r"XYZ Only -- Full Scene --- x") == "XYZ Only – Full Scene — x"
+    assert md_text(r"$1 \times 10^{-4}$") == "1 × 10⁻⁴"
+    assert md_text(r"\textbf{\phantom{0}5.0} $\mid$ 4") == "**5.0** ∣ 4"
+    assert "\\" not in md_text(r"a\textbackslash{}b \small c \_d")

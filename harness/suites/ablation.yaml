@@ -19,11 +19,15 @@ methods:
   - {method: pointaction, label: Oracle 4D (expert future points), variant: oracle-4d, config: {variant: oracle-4d}}
 episodes: 100
 image_size: [64, 64]
+# Beside success: each episode's first chunk against the expert's on its seed (harness/episode_metrics.py),
+# what guards the rows that rarely succeed at ci size.
+metrics: [action_error]
 seeds: {train_start: 0, test_start: 100000}
 default_profile: small
 profiles:
-  # minutes on a 2-core CPU: one task, tiny models trained on 6 demos, 2 episodes per variant
-  ci: {tasks: [robosuite/Lift], regimes: [id], episodes: 2, demos: 6, model: tiny}
+  # minutes on a 2-core CPU: one task, tiny models on 20 demos, 10 + 10 episodes a variant: enough that the
+  # reference detects a collapse of any row (results/reference/ci/NOTES.md)
+  ci: {tasks: [maniskill/PushCube], episodes: 10, demos: 20, model: tiny}
   # three short seen tasks, both regimes; its wall time on 2 cores from an empty cache: README, PointAction
   small: {tasks: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift], episodes: 10, demos: 80, model: small}
   # the paper's protocol: every seen task, 100 episodes per regime, paper-size models (a GPU cluster)

@@ -1,6 +1,6 @@
 """One module per table of the paper; `TABLES` lists them in the paper's order."""
 
-from harness.registry import Registry
+from harness.core.registry import Registry
 from harness.tables.base import Table
 
 TABLES: Registry[type[Table]] = Registry("table", base=Table, entry_point_group="harness.tables")

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from harness.results import ResultSet
-from harness.tables.base import Num, Rendered, Skipped, Table, booktabs, mark_best, md_table, source_note, \
-    table_env, tex_escape
+from harness.tables.base import Num, Rendered, Skipped, Table, booktabs, mark_best, md_table, md_text, \
+    source_note, table_env, tex_escape
 from harness.tables.query import columns, regime_average, select
 
 # Paper rows, in order; a rule separates the modality block from the point-source block.
@@ -59,8 +59,7 @@ class AblationTable(Table):
             var, lab, _ = r
             g = next(it)
             body.append([lab] + [n.latex() for n in g])
-            md.append([lab.replace(r"\textbf{", "**").replace("}", "**") if lab.startswith(r"\textbf") else lab]
-                      + [n.md() for n in g])
+            md.append([md_text(lab)] + [n.md() for n in g])
             values[(var, "id")], values[(var, "ood-env")] = (g[0].shown(), g[0].bold), (g[1].shown(), g[1].bold)
         if isinstance(body[-1], str):
             body.pop()

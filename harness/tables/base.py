@@ -3,6 +3,7 @@ LaTeX and a Markdown twin, and the column labels (a stand-in is always labelled 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -31,6 +32,54 @@ PAPER_LABELS: dict[str, tuple[str, str]] = {  # key: (LaTeX, Markdown)
 def tex_escape(s: str) -> str:
     return (s.replace("\\", r"\textbackslash{}").replace("&", r"\&").replace("%", r"\%")
             .replace("_", r"\_").replace("#", r"\#"))
+
+
+# LaTeX -> Markdown for the strings a table writes in both: the Markdown twin is rendered from the
+# LaTeX text, so the two cannot say different things, and no macro reaches a .md file.
+_MATH_SYMBOLS = {"pi": "π", "alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "epsilon": "ε",
+                 "mu": "μ", "sigma": "σ", "lambda": "λ", "tau": "τ", "times": "×", "cdot": "·",
+                 "mid": "∣", "uparrow": "↑", "downarrow": "↓", "pm": "±", "leq": "≤", "geq": "≥",
+                 "approx": "≈", "rightarrow": "→", "to": "→"}
+_SUPERSCRIPT = str.maketrans("0123456789-+", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁺")
+_TEXT_MACROS = {"textbackslash": "∖", "ldots": "…", "dots": "…"}  # ∖: a .md file holds no backslash
+_ESCAPED = "&%_#${}"  # \% and the like: the character itself, set aside while macros are read
+
+
+def _math_to_md(m: str) -> str:
+    m = re.sub(r"\\([A-Za-z]+)", lambda x: _MATH_SYMBOLS.get(x.group(1), x.group(1)), m)
+    m = re.sub(r"\^\{([^{}]*)\}", lambda x: x.group(1).translate(_SUPERSCRIPT), m)
+    m = re.sub(r"\^(.)", lambda x: x.group(1).translate(_SUPERSCRIPT), m)
+    m = re.sub(r"_\{([^{}]*)\}", r"\1", m)
+    m = re.sub(r"_(.)", r"\1", m)
+    m = m.replace("\\,", " ").replace("\\;", " ").replace("\\!", "").replace("{", "").replace("}", "")
+    return re.sub(r" {2,}", " ", m).strip()
+
+
+def md_text(tex: str) -> str:
+    """A LaTeX fragment of a table (labels, cells, captions) as Markdown: \\textbf{x} -> **x**,
+    \\emph/\\textit -> *x*, math to Unicode ($\\pi_0$ -> π0, $1 \\times 10^{-4}$ -> 1 × 10⁻⁴), \\% -> %,
+    ~ -> space, --- -> —, -- -> –; other macros keep only their argument, or vanish when they take
+    none. No backslash is left."""
+    held = {c: chr(0xE000 + i) for i, c in enumerate(_ESCAPED)}  # private-use placeholders
+    s = re.sub(r"\\([&%_#${}])", lambda x: held[x.group(1)], tex)
+    s = re.sub(r"\\phantom\{[^{}]*\}", "", s)
+    s = re.sub(r"\\(" + "|".join(_TEXT_MACROS) + r")(?:\{\})?", lambda x: _TEXT_MACROS[x.group(1)], s)
+    s = re.sub(r"\$([^$]*)\$", lambda x: _math_to_md(x.group(1)), s)
+    for _ in range(4):  # nested formatting, innermost first
+        s2 = re.sub(r"\\textbf\{([^{}]*)\}", r"**\1**", s)
+        s2 = re.sub(r"\\(?:emph|textit)\{([^{}]*)\}", r"*\1*", s2)
+        s2 = re.sub(r"\\[A-Za-z]+\{([^{}]*)\}", r"\1", s2)
+        if s2 == s:
+            break
+        s = s2
+    # what is left: argument-less macros (\\small, \\centering): a symbol where one is known, else nothing
+    s = re.sub(r"\\([A-Za-z]+)(?:\{\})?( ?)", lambda x: _MATH_SYMBOLS[x.group(1)] + x.group(2)
+               if x.group(1) in _MATH_SYMBOLS else "", s)
+    s = s.replace("\\,", " ").replace("\\ ", " ").replace("~", " ")
+    s = s.replace("---", "—").replace("--", "–")
+    for c, h in held.items():
+        s = s.replace(h, c)
+    return re.sub(r" {2,}", " ", s)
 
 
 def column_label(rs: ResultSet, method: str, label: str | None = None) -> tuple[str, str]:
@@ -123,8 +172,12 @@ def table_env(label: str, caption: str, inner: str) -> str:
 
 
 def md_table(header: list[str], body: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in body]
+    """A pipe table. A "|" inside a cell is written &#124; (not \\|: a .md file holds no backslash)."""
+    def row(cells: list[str]) -> str:
+        return "| " + " | ".join(c.replace("|", "&#124;") for c in cells) + " |"
+
+    lines = [row(header), "|" + "|".join("---" for _ in header) + "|"]
+    lines += [row(r) for r in body]
     return "\n".join(lines)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from harness.results import ResultSet
-from harness.tables.base import Rendered, Skipped, Table, booktabs, md_table, source_note, table_env
+from harness.tables.base import Rendered, Skipped, Table, booktabs, md_table, md_text, source_note, table_env
 
 ROWS = [("hparam/optimizer", "Optimizer"), ("hparam/lr", "Learning Rate"),
         ("hparam/weight_decay", "Weight Decay"), ("hparam/betas", r"$\beta_1, \beta_2$"),
@@ -60,7 +60,7 @@ class HyperparamsTable(Table):
                 continue
             val = fmt(metric, got[metric])
             body.append([lab, val])
-            md.append([lab.replace("$", ""), val.replace("$", "").replace(r"\times", "×")])
+            md.append([md_text(lab), md_text(val)])
         caption = r"\textbf{" + self.title + ".} " + source_note(rs)
         tex = table_env(self.label, caption, booktabs("lc", ["Hyperparameter", "Value"], body))
         mdt = f"**{self.title}.** {source_note(rs)}\n\n" + md_table(["Hyperparameter", "Value"], md)

@@ -4,7 +4,7 @@ computed from the per-task cells."""
 from __future__ import annotations
 
 from harness.results import ResultSet
-from harness.tables.base import Num, Rendered, Skipped, Table, column_label, mark_best, md_table, \
+from harness.tables.base import Num, Rendered, Skipped, Table, column_label, mark_best, md_table, md_text, \
     source_note, table_env
 from harness.tables.query import cell_value, columns, select, short_task
 
@@ -38,7 +38,7 @@ class PerTaskTable(Table):
             mark_best([a for a, _ in pairs])
             mark_best([b for _, b in pairs])
             tex.append(" & ".join([name] + [rf"{a.latex()} $\mid$ {b.latex()}" for a, b in pairs]) + r" \\")
-            md.append([name] + [f"{a.md()} \\| {b.md()}" for a, b in pairs])
+            md.append([md_text(name)] + [f"{a.md()} ∣ {b.md()}" for a, b in pairs])
             key = name.replace(r"\textbf{", "").replace("}", "")
             for c, (a, b) in zip(cols, pairs):
                 values[(key, c.method, "id")] = (a.shown(), a.bold)
@@ -47,7 +47,7 @@ class PerTaskTable(Table):
         def single_row(name: str, nums: list[Num]) -> None:
             mark_best(nums)
             tex.append(" & ".join([name] + [n.latex() for n in nums]) + r" \\")
-            md.append([name] + [n.md() for n in nums])
+            md.append([md_text(name)] + [n.md() for n in nums])
             key = name.replace(r"\textbf{", "").replace("}", "")
             for c, n in zip(cols, nums):
                 values[(key, c.method, "ood-task")] = (n.shown(), n.bold)
@@ -56,8 +56,9 @@ class PerTaskTable(Table):
             return None if v is None else 100 * v
 
         if seen:
-            tex.append(rf"\multicolumn{{{ncol}}}{{l}}{{\textit{{Seen tasks --- ID\,$\mid$\,OOD-Env}}}} \\")
-            md.append(["*Seen tasks: ID \\| OOD-Env*"] + [""] * len(cols))
+            head = r"\textit{Seen tasks --- ID\,$\mid$\,OOD-Env}"
+            tex.append(rf"\multicolumn{{{ncol}}}{{l}}{{{head}}} \\")
+            md.append([md_text(head)] + [""] * len(cols))
             sums = [[[], []] for _ in cols]
             for t in seen:
                 pairs = []
@@ -77,8 +78,9 @@ class PerTaskTable(Table):
         if unseen:
             if seen:
                 tex.append(r"\midrule")
-            tex.append(rf"\multicolumn{{{ncol}}}{{l}}{{\textit{{Unseen tasks --- OOD-Task (zero-shot)}}}} \\")
-            md.append(["*Unseen tasks: OOD-Task (zero-shot)*"] + [""] * len(cols))
+            head = r"\textit{Unseen tasks --- OOD-Task (zero-shot)}"
+            tex.append(rf"\multicolumn{{{ncol}}}{{l}}{{{head}}} \\")
+            md.append([md_text(head)] + [""] * len(cols))
             sums2 = [[] for _ in cols]
             for t in unseen:
                 nums = []
@@ -99,5 +101,5 @@ class PerTaskTable(Table):
         if missing:
             caption += " - marks a cell with no results."
         caption += " " + source_note(rs)
-        md_text = f"**{self.title}.** {source_note(rs)}\n\n" + md_table(["Task"] + [m for _, m in heads], md)
-        return Rendered(self.name, table_env(self.label, caption, "\n".join(tex)), md_text + "\n", values)
+        md_doc = f"**{self.title}.** {source_note(rs)}\n\n" + md_table(["Task"] + [m for _, m in heads], md)
+        return Rendered(self.name, table_env(self.label, caption, "\n".join(tex)), md_doc + "\n", values)

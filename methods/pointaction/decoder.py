@@ -21,17 +21,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
+from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 from methods.common.dit import AdaLNBlock, FinalLayer, timestep_embedding
 from methods.common.low_precision import bf16_matmuls
 from methods.common.point_encoder import PointNetEncoder
 
-# Sizes by profile; `paper` is the paper's decoder (512 points, width 256, 6 blocks, 4 heads).
-PRESETS = {
-    "tiny": dict(n_points=64, hidden=64, depth=2, heads=2, point_feature=32),
-    "small": dict(n_points=256, hidden=128, depth=4, heads=4, point_feature=64),
-    "paper": dict(n_points=512, hidden=256, depth=6, heads=4, point_feature=64),
-}
 POINT_INPUTS = ("robot", "scene")  # (B, T, N, 3) world-frame points
 IMAGE_INPUTS = ("rgb",)  # (B, T, 3, H, W) in [-1, 1]
 INPUTS = POINT_INPUTS + IMAGE_INPUTS
@@ -77,10 +71,6 @@ class DecoderConfig:
             raise ValueError(f"DecoderConfig.inputs {self.inputs!r}: expected distinct names among {INPUTS}")
         if self.train_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"DecoderConfig.train_dtype {self.train_dtype!r}: 'float32' or 'bfloat16'")
-
-    @classmethod
-    def preset(cls, model: str, **overrides) -> "DecoderConfig":
-        return preset(cls, PRESETS, model, **overrides)
 
 
 class FrameCNN(nn.Module):
@@ -247,22 +237,23 @@ def load_decoder(directory: Path) -> PointActionDecoder:
     return model
 
 
-def dataset_from_demos(root: Path, inputs: tuple[str, ...] = ("robot",), n_points: int = 64,
-                       frames: int = 49, stride: int = 2) -> dict:
-    """Decoder training data from a recorded demo set, in the chunk's time base: frame j is control
-    step j * stride (the last frame repeats once the episode has ended: the robot holds), action j is
-    the ee_pose target of steps j * stride ... j * stride + stride - 1. Inputs from the ground truth:
-    robot points (the simulator's robot mask on the XYZ pointmap, FPS to n_points), scene points (FPS
-    over every valid pixel), RGB frames."""
-    from tasks.chunks import demo_chunks
+def decoder_dataset(clips: list[dict], inputs: tuple[str, ...], n_points: int, seed: int = 0,
+                    windowed: bool = False) -> dict[str, np.ndarray]:
+    """Decoder training data from demo clips in the chunk time base (DemoSet.chunks: frame j is control
+    step j * stride, the last frame repeating once the episode has ended; action j the ee_pose target
+    of steps j * stride ... j * stride + stride - 1): "actions" in the decoder's action space, "state"
+    (the first frame's, or every frame's when `windowed`), and each input from the ground truth: robot
+    points (the simulator's robot mask on the XYZ pointmap, FPS to n_points), scene points (FPS over
+    every valid pixel), RGB frames."""
+    from methods.pointaction import action_space
 
-    out: dict[str, list] = {k: [] for k in ("actions", "state", *inputs)}
-    for ep in demo_chunks(root, frames=frames, stride=stride):
-        out["actions"].append(ep["ee_pose"])
-        out["state"].append(ep["state"][0])
-        for name, x in frame_inputs(ep, inputs, n_points, seed=ep["episode_index"] * 1000).items():
-            out[name].append(x)
-    return {k: np.stack(v).astype(np.float32) if k != "rgb" else np.stack(v) for k, v in out.items()}
+    data: dict[str, list] = {"actions": [], "state": []}
+    for c in clips:
+        data["actions"].append(action_space.to_decoder(c["ee_pose"]))
+        data["state"].append(c["state"] if windowed else c["state"][0])
+        for k, x in frame_inputs(c, inputs, n_points, seed=seed + c["episode_index"] * 1000).items():
+            data.setdefault(k, []).append(x)
+    return {k: np.stack(v).astype(np.float32) for k, v in data.items()}
 
 
 def frame_inputs(frames: dict, inputs: tuple[str, ...], n_points: int, seed: int = 0) -> dict[str, np.ndarray]:

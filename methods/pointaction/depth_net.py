@@ -14,11 +14,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
+from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 from methods.pointaction.segmenter import SegmenterConfig, SegNet
 
-DEPTH_PRESETS = {"tiny": dict(width=8, levels=2), "small": dict(width=16, levels=3),
-                 "paper": dict(width=32, levels=4)}
 STEM = "depth_net"
 
 
@@ -29,10 +27,6 @@ class DepthNetConfig:
     levels: int = 2
     lr: float = 3e-3
     si_weight: float = 0.1  # weight of the scale-invariant term
-
-    @classmethod
-    def preset(cls, model: str, **overrides) -> "DepthNetConfig":
-        return preset(cls, DEPTH_PRESETS, model, **overrides)
 
 
 def depth_unet(cfg: DepthNetConfig) -> SegNet:

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from harness.errors import HarnessError
-from methods.common.checkpoint import load_weights, preset, read_config, save_checkpoint
+from harness.core.errors import HarnessError
+from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 
 
 class Segmenter(Protocol):
@@ -47,18 +47,21 @@ class OracleSegmenter:
 class SAM3Segmenter:
     name = "SAM 3"
 
-    def __init__(self, checkpoint: Path | None = None, prompt: str = "robot") -> None:
+    @classmethod
+    def unavailable_reason(cls, checkpoint: Path | None = None) -> str | None:
+        """Why SAM 3 cannot segment here (asked when a suite is planned, before anything trains)."""
         try:
             import sam3  # noqa: F401  (the package that ships SAM 3)
         except ImportError:
-            raise HarnessError("SAM 3 is not installed (pip install sam3, with its checkpoint); "
-                               "use the learned segmenter, which stands in for it") from None
+            return "SAM 3 is not installed (pip install sam3, with its checkpoint; no model hub is reachable here)"
         if checkpoint is None or not Path(checkpoint).is_file():
-            raise HarnessError(f"SAM 3 checkpoint not found at {checkpoint}; pass the weights file")
-        raise HarnessError("SAM 3 is installed, but its predictor is not wired into this harness yet")
+            return f"SAM 3 checkpoint not found at {checkpoint}; pass the weights file"
+        return "SAM 3 is installed, but its predictor is not wired into this harness yet"
 
-
-SEG_PRESETS = {"tiny": dict(width=8, levels=2), "small": dict(width=16, levels=3), "paper": dict(width=32, levels=4)}
+    def __init__(self, checkpoint: Path | None = None, prompt: str = "robot") -> None:
+        why = self.unavailable_reason(checkpoint)
+        if why:
+            raise HarnessError(f"{why}; use the learned segmenter, which stands in for it")
 
 
 @dataclass(frozen=True)
@@ -67,10 +70,6 @@ class SegmenterConfig:
     width: int = 8
     levels: int = 2
     lr: float = 3e-3
-
-    @classmethod
-    def preset(cls, model: str, **overrides) -> "SegmenterConfig":
-        return preset(cls, SEG_PRESETS, model, **overrides)
 
 
 def _block(cin: int, cout: int) -> nn.Sequential:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from harness.api import POLICY, Method, Policy, TaskSpec
-from harness.registry import import_target
+from harness.core.api import POLICY, Episode, Method, Policy, TaskInfo, TaskSpec
 
 
 @dataclass(frozen=True)
@@ -17,20 +16,14 @@ class ExpertMethod(Method):
     name = "expert"
     Config = ExpertConfig
     capabilities = frozenset({POLICY})
-    privileged = True  # reads Observation.privileged
+    privileged = True  # its policy is the harness's scripted expert (Episode.privileged)
 
     @classmethod
-    def unsupported_reason(cls, task_cls: type) -> str | None:
-        if getattr(task_cls, "expert", None) is None:
-            return f"task {task_cls.name!r} has no scripted expert"
-        return None
+    def unsupported_reason(cls, task: TaskInfo) -> str | None:
+        return None if task.has_expert else f"task {task.name!r} has no scripted expert"
 
-    def policy(self, task: TaskSpec, seed: int) -> Policy:
-        from harness.catalog import TASKS
-
-        task_cls = TASKS.get(task.name)
-        reason = self.unsupported_reason(task_cls)
-        if reason:
-            raise ValueError(reason)
-        factory = import_target(task_cls.expert, f"expert of {task.name!r}")
-        return factory(task_cls, task, seed, **task_cls.expert_args)
+    def policy(self, task: TaskSpec, episode: Episode) -> Policy:
+        if episode.privileged is None:
+            raise ValueError("the expert acts through the harness's privileged access (Episode.privileged), "
+                             "which this caller did not give")
+        return episode.privileged.expert()

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.api import POLICY, ActionChunk, Method, Observation, TaskSpec
+from harness.core.api import POLICY, ActionChunk, Episode, Method, Observation, Policy, TaskSpec
 
 
 @dataclass(frozen=True)
@@ -21,13 +21,10 @@ def episode_rng(name: str, seed: int) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
 
 
-class RandomPolicy:
+class RandomPolicy(Policy):
     def __init__(self, spec: TaskSpec, seed: int, config: RandomConfig) -> None:
         self.spec, self.config = spec, config
         self.rng = episode_rng("random", seed)
-
-    def reset(self, obs: Observation) -> None:
-        pass
 
     def act(self, obs: Observation) -> ActionChunk:
         s = self.spec
@@ -40,5 +37,5 @@ class RandomMethod(Method):
     Config = RandomConfig
     capabilities = frozenset({POLICY})
 
-    def policy(self, task: TaskSpec, seed: int) -> RandomPolicy:
-        return RandomPolicy(task, seed, self.config)
+    def policy(self, task: TaskSpec, episode: Episode) -> RandomPolicy:
+        return RandomPolicy(task, episode.seed, self.config)

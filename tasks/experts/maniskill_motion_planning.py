@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from harness.api import ActionChunk, Observation, TaskSpec
+from harness.core.api import ActionChunk, Observation, Policy, TaskSpec
 from tasks.sim_env import configure_rendering, freeze_loaded_objects
 
 
@@ -60,7 +60,7 @@ class ExpertPlanError(RuntimeError):
     pass
 
 
-class MotionPlanningExpert:
+class MotionPlanningExpert(Policy):
     def __init__(self, task_cls, spec: TaskSpec, seed: int) -> None:
         self.task_cls = task_cls
         self.spec = spec

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.api import ActionChunk, Observation, TaskSpec
+from harness.core.api import ActionChunk, Observation, Policy, TaskSpec
 
 OPEN, CLOSE = -1.0, 1.0  # robosuite gripper command
 POS_GAIN = 12.0  # delta action per metre of error (OSC maps 1.0 to 5 cm per step)
@@ -28,7 +28,7 @@ def _wrap_quarter(angle: float) -> float:
     return float((angle + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
-class ScriptedPickPlace:
+class ScriptedPickPlace(Policy):
     def __init__(self, task_cls, spec: TaskSpec, seed: int, obj: str = "cube", onto: str | None = None,
                  to: str | None = None, place_dz: float = 0.05, lift_height: float = 0.12,
                  grasp_dz: float = -0.005) -> None:
@@ -101,7 +101,7 @@ class ScriptedPickPlace:
         return ActionChunk(action[None], self.spec.control, self.spec.control_dt)
 
 
-class DoorExpert:
+class DoorExpert(Policy):
     """Grasp the lever handle from above, then pull it along the door's arc about the hinge."""
 
     def __init__(self, task_cls, spec: TaskSpec, seed: int, grasp_dx: float = 0.03) -> None:

@@ -7,9 +7,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from harness.api import CameraSpec, Observation, TaskSpec
+from harness.core.api import CameraSpec, Observation, TaskSpec
+from harness.core.geometry import depth_to_xyz
 from tasks.base import StepResult, Task
-from tasks.pointmaps import depth_to_xyz
 from tasks.regimes import Appearance, ood_appearance
 from tasks.sim_env import configure_rendering, freeze_loaded_objects, sapien_failure
 

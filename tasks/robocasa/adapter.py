@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from harness.errors import SimulatorUnavailable
+from harness.core.errors import SimulatorUnavailable
 from tasks.base import Task
 
 SEEN = ["CloseBlenderLid", "CloseToasterOvenDoor", "OpenCabinet", "OpenDrawer", "PickPlaceCounterToCabinet",

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import warnings
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Callable, Generic, Iterator, TypeVar
 
-from harness.errors import HarnessError
+from harness.core.errors import HarnessError
 
 T = TypeVar("T")
 
@@ -26,6 +27,10 @@ class UnknownNameError(HarnessError, KeyError):
 
 class DuplicateNameError(HarnessError):
     pass
+
+
+class PluginWarning(UserWarning):
+    """A plugin entry point that was not loaded (its name is taken); the other plugins still are."""
 
 
 @dataclass
@@ -44,6 +49,7 @@ class Registry(Generic[T]):
         self.entry_point_group = entry_point_group
         self._entries: dict[str, _Entry] = {}
         self._plugins_loaded = False
+        self.plugin_problems: list[str] = []  # plugin entries refused (name taken, bad name)
 
     # -- registration ----------------------------------------------------------------------
     def register(self, name: str, target: Any, *, origin: str = "builtin", **metadata: Any) -> None:
@@ -67,13 +73,21 @@ class Registry(Generic[T]):
 
     # -- lookup ----------------------------------------------------------------------------
     def _load_plugins(self) -> None:
+        """Register the entry points of the group, once. A plugin entry whose name is taken is refused
+        and reported (`plugin_problems`, and a warning); the other plugins still load."""
         if self._plugins_loaded or not self.entry_point_group:
             return
         self._plugins_loaded = True
         for ep in entry_points(group=self.entry_point_group):
             dist = getattr(ep, "dist", None)
             origin = f"plugin {dist.name}" if dist is not None else f"plugin {ep.value}"
-            self.register(ep.name, ep.value, origin=origin)
+            try:
+                self.register(ep.name, ep.value, origin=origin)
+            except (DuplicateNameError, ValueError) as e:
+                problem = f"{origin}: entry point {ep.name!r} = {ep.value!r} in group {self.entry_point_group!r} " \
+                          f"was not loaded: {e}"
+                self.plugin_problems.append(problem)
+                warnings.warn(problem, PluginWarning, stacklevel=2)
 
     def names(self) -> list[str]:
         self._load_plugins()
