@@ -25,9 +25,10 @@ metrics: [action_error]
 seeds: {train_start: 0, test_start: 100000}
 default_profile: small
 profiles:
-  # minutes on a 2-core CPU: one task, tiny models on 20 demos, 10 + 10 episodes a variant: enough that the
-  # reference detects a collapse of any row (results/reference/ci/NOTES.md)
-  ci: {tasks: [maniskill/PushCube], episodes: 10, demos: 20, model: tiny}
+  # minutes on a 2-core CPU: one task, tiny models on 20 demos, 20 episodes a variant, enough that the
+  # reference detects a collapse of any row (results/reference/ci/NOTES.md). id only: the oracle row's
+  # ood-env episodes would repeat its id ones (its input is the expert's, whatever the scene looks like).
+  ci: {tasks: [maniskill/PushCube], regimes: [id], episodes: 20, demos: 20, model: tiny}
   # three short seen tasks, both regimes; its wall time on 2 cores from an empty cache: README, PointAction
   small: {tasks: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift], episodes: 10, demos: 80, model: small}
   # the paper's protocol: every seen task, 100 episodes per regime, paper-size models (a GPU cluster)
