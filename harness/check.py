@@ -57,9 +57,9 @@ class MetricSpec:
 METRIC_CHECKS = {
     # metres: mean distance between the ee positions of the policy's first ee_pose chunk and the
     # scripted expert's chunk from the same seed; floor: the same for a policy that holds its pose.
-    # tolerance: above the largest spread of a cell's mean over three training seeds at ci size
-    # (0.022 m; results/reference/ci/NOTES.md), below every row's margin to the floor (>= 0.036 m).
-    "action_error": MetricSpec(higher_is_better=False, tolerance=0.025, floor="action_error_hold"),
+    # tolerance: twice the largest spread of a cell's mean over three training seeds at the ablation's ci
+    # size (0.0094 m), half the smallest row's margin to the floor (0.040 m; results/reference/ci/NOTES.md).
+    "action_error": MetricSpec(higher_is_better=False, tolerance=0.02, floor="action_error_hold"),
 }
 FLOORS = {s.floor for s in METRIC_CHECKS.values() if s.floor}  # properties of task and seed: not checked
 

@@ -94,7 +94,8 @@ def test_the_small_budget_resolves_auto_before_its_parts_are_keyed(monkeypatch, 
     assert budget.precision == "auto"  # the budget does say "auto"
     out = budget.for_this_machine()
     want = "bfloat16" if kernels else "float32"
-    assert (out.precision, out.decoder.train_dtype, out.world.codec_train_dtype, out.world.dit_train_dtype) == (want,) * 4
+    got = (out.precision, out.decoder.train_dtype, out.world.codec_train_dtype, out.world.dit_train_dtype)
+    assert got == (want,) * 4
     # nothing else changes (with the kernels, the parts are keyed as version 13's were: "bfloat16")
     assert replace(out.decoder, train_dtype=budget.decoder.train_dtype) == budget.decoder
     assert replace(out.world, codec_train_dtype="float32", dit_train_dtype="float32") == budget.world

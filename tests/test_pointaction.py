@@ -609,7 +609,8 @@ def test_segmenter_sam3_is_refused_when_the_suite_is_planned(tmp_path):
     """Without SAM 3's package and weights, `segmenter: sam3` is refused before any part trains."""
     f = tmp_path / "s.yaml"
     f.write_text(SUITE.format(demos=", demos: 2").replace(
-        "variant: oracle-4d, config: {variant: oracle-4d}", "variant: sam3, config: {variant: xyz-robot, segmenter: sam3}"))
+        "variant: oracle-4d, config: {variant: oracle-4d}",
+        "variant: sam3, config: {variant: xyz-robot, segmenter: sam3}"))
     with pytest.raises(IncompatibleError, match=r"segmenter 'sam3': SAM 3 is not installed.*segmenter 'learned'"):
         plan(RunOptions(suite=str(f), profile="ci", results_dir=tmp_path))
     assert not (tmp_path / "cache").exists()
