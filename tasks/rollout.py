@@ -18,6 +18,7 @@ import numpy as np
 
 from harness.core.api import EE_CONTROL, ActionChunk, Observation, Policy
 from tasks.base import StepResult, Task
+from tasks.control import ee_converter
 
 
 @dataclass(frozen=True)
@@ -59,8 +60,6 @@ class Rollout:
         return self
 
     def __iter__(self) -> Iterator[Step]:
-        from tasks.control import ee_converter
-
         task, spec, clock = self.task, self.task.spec, time.perf_counter
         t = clock()
         obs = self.first_obs = task.reset(self.seed)

@@ -85,6 +85,7 @@ def test_an_expert_that_does_nothing_fails_the_smoke_regression(tmp_path):
 
 
 @pytest.mark.regression
+@pytest.mark.timeout(2400)  # minutes with the parts cached (make regression); trained first when run alone
 def test_a_pointaction_whose_decoder_returns_zeros_fails_the_ablation_regression(tmp_path):
     with registered_as("pointaction", ZeroDecoderPointAction):
         reports = _failed_suites(tmp_path, "ablation")
