@@ -25,8 +25,9 @@ Success rates: one family of tests per comparison, family-wise error rate ALPHA 
 
 Metrics (METRIC_CHECKS: only metrics that runs log): a cell regresses when the new mean is worse than
 the reference's by more than the metric's tolerance, its smallest detectable worsening. A metric's
-floor is what a policy that does nothing scores on the same episodes; the check can detect a
-collapse only if the reference's floor is worse than the reference value by more than the tolerance.
+floors are what broken policies score on the same episodes (one that does nothing, one blind to its
+observation); the check can detect a collapse only if the reference is better than every floor by
+more than the tolerance (a cell whose reference is no better than blind cannot tell a broken method).
 
 The output ends with a warning for each method entry for which no test can detect a collapse.
 """
@@ -51,17 +52,21 @@ CELL_KEY = ["method", "variant", "label", "task", "regime", "metric"]
 class MetricSpec:
     higher_is_better: bool
     tolerance: float  # in the metric's unit: the smallest worsening that counts as a regression
-    floor: str | None = None  # a metric logged by the same episodes: what a policy that does nothing scores
+    # metrics logged by the same episodes, each what a broken policy scores, with what that policy is
+    floors: tuple[tuple[str, str], ...] = ()
 
 
 METRIC_CHECKS = {
     # metres: mean distance between the ee positions of the policy's first ee_pose chunk and the
-    # scripted expert's chunk from the same seed; floor: the same for a policy that holds its pose.
+    # scripted expert's chunk from the same seed; floors: the same for a policy that holds its pose and
+    # for one that plays the mean of the training seeds' expert chunks whatever it sees.
     # tolerance: twice the largest spread of a cell's mean over three training seeds at the ablation's ci
-    # size (0.0094 m), half the smallest row's margin to the floor (0.040 m; results/reference/ci/NOTES.md).
-    "action_error": MetricSpec(higher_is_better=False, tolerance=0.02, floor="action_error_hold"),
+    # size (0.0094 m; results/reference/ci/NOTES.md).
+    "action_error": MetricSpec(higher_is_better=False, tolerance=0.02,
+                               floors=(("action_error_hold", "holding still"),
+                                       ("action_error_blind", "the mean demo played blind"))),
 }
-FLOORS = {s.floor for s in METRIC_CHECKS.values() if s.floor}  # properties of task and seed: not checked
+FLOORS = {f for s in METRIC_CHECKS.values() for f, _ in s.floors}  # properties of task and seeds: not checked
 
 
 @dataclass(frozen=True)
@@ -242,15 +247,18 @@ def _worse_by(spec: MetricSpec, ref: float, new: float) -> float:
     return ref - new if spec.higher_is_better else new - ref
 
 
-def _metric_power(spec: MetricSpec, ref: float, floor: float | None) -> tuple[str, bool]:
+def _metric_power(spec: MetricSpec, ref: float, floors: list[tuple[str, float]]) -> tuple[str, bool]:
+    """Whether a collapse to any floor would be detected: the closest floor decides."""
     tol = f"detects a worsening > {spec.tolerance:g}"
-    if floor is None:
+    if not floors:
         return f"{tol}; no floor in the reference, so whether it detects a collapse is unknown", False
-    margin = _worse_by(spec, ref, floor)
+    what, value = min(floors, key=lambda f: _worse_by(spec, ref, f[1]))
+    margin = _worse_by(spec, ref, value)
     if margin > spec.tolerance:
-        return f"{tol} (doing nothing scores {floor:.4g}, worse by {margin:.4g})", True
-    return (f"cannot detect a collapse (doing nothing scores {floor:.4g}, within the tolerance "
-            f"{spec.tolerance:g} of the reference's {ref:.4g})"), False
+        return f"{tol} (the closest floor, {what}, scores {value:.4g}, worse by {margin:.4g})", True
+    return (f"cannot detect a collapse ({what} scores {value:.4g}, "
+            + (f"within the tolerance {spec.tolerance:g} of" if margin > 0 else "no worse than")
+            + f" the reference's {ref:.4g})"), False
 
 
 def _metric_checks(ref: dict, new: dict, shared: list[tuple]) -> list[CellCheck]:
@@ -266,8 +274,8 @@ def _metric_checks(ref: dict, new: dict, shared: list[tuple]) -> list[CellCheck]
                                  "not checked: no tolerance in METRIC_CHECKS", in_family=False,
                                  detectable="not checked", checked=False))
             continue
-        floor = ref.get(k[:-1] + (spec.floor,)) if spec.floor else None
-        detectable, guards = _metric_power(spec, a.value, None if floor is None else floor.value)
+        floors = [(what, ref[k[:-1] + (f,)].value) for f, what in spec.floors if k[:-1] + (f,) in ref]
+        detectable, guards = _metric_power(spec, a.value, floors)
         worse = _worse_by(spec, a.value, b.value)
         reg = worse > spec.tolerance
         why = (f"worse by {worse:.4g} (tolerance {spec.tolerance:g})" if reg

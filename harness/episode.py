@@ -10,7 +10,7 @@ from pathlib import Path
 
 from harness.catalog import METHODS, TASKS
 from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, Episode, Policy, PrivilegedAccess
-from harness.episode_metrics import action_error
+from harness.episode_metrics import BLIND_SEEDS, action_error, blind_rows
 from harness.units import EvalUnit
 from tasks.base import Task, TaskOptions
 from tasks.rollout import Rollout
@@ -21,6 +21,7 @@ class WorkerState:
     tasks: dict[tuple, Task] = field(default_factory=dict)
     methods: dict[tuple, object] = field(default_factory=dict)
     expert_chunks: dict[tuple, object] = field(default_factory=dict)
+    blind: dict[tuple, object] = field(default_factory=dict)
 
     def task(self, name: str, regime: str, render: bool, image_size: tuple[int, int], role: str = "episode") -> Task:
         """The worker's simulator for (task, regime, render, size); `role` "shadow" is a second copy for
@@ -42,16 +43,27 @@ class WorkerState:
             self.methods[key] = method
         return self.methods[key]
 
-    def expert_rows(self, unit: EvalUnit):
-        """The scripted expert's ee_pose chunk from the unit's seed (camera-less copy; once per seed)."""
-        key = (unit.task, unit.seed)
+    def expert_rows(self, unit: EvalUnit, seed: int | None = None):
+        """The scripted expert's ee_pose chunk from `seed` (default: the unit's), in a camera-less copy
+        of the task; once per (task, seed)."""
+        seed = unit.seed if seed is None else seed
+        key = (unit.task, seed)
         if key not in self.expert_chunks:
             from tasks.control import expert_ee_chunk
 
             cls = TASKS.get(unit.task)
             shadow = self.task(unit.task, cls.regimes[0], False, unit.image_size, role="shadow")
-            self.expert_chunks[key] = expert_ee_chunk(shadow, unit.seed)[0]
+            self.expert_chunks[key] = expert_ee_chunk(shadow, seed)[0]
         return self.expert_chunks[key]
+
+    def blind_rows(self, unit: EvalUnit):
+        """The mean expert chunk over the unit's training seeds (a method trained on no demos: the first
+        BLIND_SEEDS training seeds), the blind floor of action_error."""
+        first, count = unit.train_seeds if unit.train_seeds and unit.train_seeds[1] else (0, BLIND_SEEDS)
+        key = (unit.task, first, count)
+        if key not in self.blind:
+            self.blind[key] = blind_rows([self.expert_rows(unit, s) for s in range(first, first + count)])
+        return self.blind[key]
 
     def close(self) -> None:
         for t in self.tasks.values():
@@ -93,7 +105,7 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
         from tasks.control import ee_converter
 
         start = ee_converter(task).position(roll.first_obs)
-        metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit)))
+        metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit), state.blind_rows(unit)))
     return {
         "unit_id": unit.unit_id, "suite": unit.suite, "suite_version": unit.suite_version,
         "profile": unit.profile, "method": unit.method, "label": unit.label, "variant": unit.variant,

@@ -7,10 +7,13 @@ even where success cannot (a trained method at CI size that rarely succeeds).
                        same seed (its chunk in the same time base: row j is control step
                        j * STEPS_PER_CHUNK_STEP; the expert's last row repeats once it is done)
     action_error_hold  the same distance for a policy that holds its starting pose: the floor a
-                       method that does nothing scores (`harness check` uses it to tell whether a
-                       collapse would be detected)
+                       method that does nothing scores
+    action_error_blind the same distance for a policy blind to its observation: the mean of the
+                       expert's chunks over the method's training seeds (what a decoder that ignores
+                       its input learns). `harness check` detects a collapse only when the reference
+                       is better than both floors by more than the tolerance
 
-Both are None (absent) for a policy whose first chunk is in the task's native control.
+All three are absent for a policy whose first chunk is in the task's native control.
 """
 
 from __future__ import annotations
@@ -19,16 +22,33 @@ import numpy as np
 
 from harness.core.api import EE_CONTROL
 
-EPISODE_METRICS = {"action_error": ("action_error", "action_error_hold")}  # suite name -> logged keys
+EPISODE_METRICS = {"action_error": ("action_error", "action_error_hold", "action_error_blind")}  # name -> keys
+BLIND_SEEDS = 20  # the blind floor's seeds for a method trained on no demos: the suite's first training seeds
 
 
-def action_error(first_chunk, start_position: np.ndarray, expert_rows: np.ndarray) -> dict:
-    """`first_chunk`: the policy's first ActionChunk; `expert_rows`: (T', 7) the expert's ee_pose chunk."""
+def _held(rows: np.ndarray, n: int) -> np.ndarray:
+    """The first `n` ee positions of an ee_pose chunk; past its end the expert holds its last target."""
+    rows = np.asarray(rows, np.float64)[:, :3]
+    return rows[np.minimum(np.arange(n), len(rows) - 1)]
+
+
+def blind_rows(expert_chunks: list[np.ndarray]) -> np.ndarray:
+    """The mean ee positions over expert chunks (each held at its last target up to the longest)."""
+    n = max(len(c) for c in expert_chunks)
+    return np.mean([_held(c, n) for c in expert_chunks], axis=0)
+
+
+def _error(rows: np.ndarray, ref: np.ndarray) -> float:
+    return round(float(np.linalg.norm(rows - ref, axis=1).mean()), 6)
+
+
+def action_error(first_chunk, start_position: np.ndarray, expert_rows: np.ndarray, blind: np.ndarray) -> dict:
+    """`first_chunk`: the policy's first ActionChunk; `expert_rows`: (T', 7) the expert's ee_pose chunk
+    from the episode's seed; `blind`: (T'', 3) `blind_rows` over the training seeds' expert chunks."""
     if first_chunk is None or first_chunk.control != EE_CONTROL:
         return {}
     rows = np.asarray(first_chunk.actions, np.float64)[:, :3]
-    ref = np.asarray(expert_rows, np.float64)[:, :3]
-    ref = ref[np.minimum(np.arange(len(rows)), len(ref) - 1)]  # the expert holds its last target
-    return {"action_error": round(float(np.linalg.norm(rows - ref, axis=1).mean()), 6),
-            "action_error_hold": round(float(np.linalg.norm(np.asarray(start_position, np.float64)[None] - ref,
-                                                            axis=1).mean()), 6)}
+    ref = _held(expert_rows, len(rows))
+    hold = np.repeat(np.asarray(start_position, np.float64)[None], len(rows), 0)
+    return {"action_error": _error(rows, ref), "action_error_hold": _error(hold, ref),
+            "action_error_blind": _error(_held(blind, len(rows)), ref)}

@@ -31,6 +31,7 @@ class SuiteResult:
     report: str  # harness check's output
     regressions: int
     errors: list = field(default_factory=list)  # units that raised (they count as failures)
+    checks: list = field(default_factory=list)  # harness.check.CellCheck, one per line of the report
 
     @property
     def failed(self) -> bool:
@@ -60,5 +61,5 @@ def run_regression(opts: RegressionOptions, log: Callable[[str], None] = print) 
         if summary.errors:
             log(f"{len(summary.errors)} unit(s) raised (see {summary.run_dir}/errors.jsonl)")
         results.append(SuiteResult(suite, summary.run_dir, report, sum(c.regression for c in checks),
-                                   list(summary.errors)))
+                                   list(summary.errors), checks))
     return results

@@ -185,6 +185,23 @@ def test_metric_regression_beyond_tolerance_fails_within_passes(tmp_path):
     assert "metrics: 1 check(s)" in out and "WARNING" not in out  # a metric guards a method with no success
 
 
+def test_a_metric_no_better_than_blind_cannot_detect_a_collapse(tmp_path):
+    """The closest floor decides: far from holding still but no better than the mean demo, a broken
+    decoder that plays a constant would pass, so the check must say it cannot detect a collapse."""
+    tol = check.METRIC_CHECKS["action_error"].tolerance
+    floors = {"action_error_hold": 0.20}
+    cells = [("Blindish", "t", 0, 4, {"action_error": 0.10, **floors, "action_error_blind": 0.09}),
+             ("Sighted", "t", 0, 4, {"action_error": 0.05, **floors, "action_error_blind": 0.05 + 2 * tol})]
+    ref = make_cells(tmp_path / "ref", cells)
+    checks = {c.key[2]: c for c in compare_runs(ref, make_cells(tmp_path / "new", cells))
+              if c.key[-1] == "action_error"}
+    assert not checks["Blindish"].detects_collapse
+    assert "the mean demo played blind scores 0.09, no worse than the reference's 0.1" in checks["Blindish"].detectable
+    assert checks["Sighted"].detects_collapse and "the closest floor, the mean demo played blind" in checks["Sighted"].detectable
+    out = format_checks(list(checks.values()))
+    assert "the reference cannot detect a collapse of Blindish" in out and "of Sighted" not in out
+
+
 def test_metric_direction_follows_the_table(tmp_path, monkeypatch):
     monkeypatch.setitem(check.METRIC_CHECKS, "score", check.MetricSpec(higher_is_better=True, tolerance=1.0))
     ref = make_cells(tmp_path / "ref", [("P", "t", 2, 2, {"score": 10.0})])
@@ -211,11 +228,11 @@ def test_warns_for_a_floor_method_and_a_metric_whose_floor_is_too_close(tmp_path
     new = make_cells(tmp_path / "new", cells)
     checks = compare_runs(ref, new)
     (stuck,) = [c for c in checks if c.key[-1] == "action_error"]
-    assert not stuck.detects_collapse and stuck.detectable.startswith("cannot detect a collapse (doing nothing")
+    assert not stuck.detects_collapse and stuck.detectable.startswith("cannot detect a collapse (holding still")
     out = format_checks(checks)
     warning = out[out.index("WARNING"):]
     assert "Random: the reference has no success and no metric to fall from (a floor)" in warning
-    assert "the reference cannot detect a collapse of Stuck: cannot detect a collapse (doing nothing" in warning
+    assert "the reference cannot detect a collapse of Stuck: cannot detect a collapse (holding still" in warning
     assert "Expert" not in warning
     # warnings alone do not fail the check
     refdir = tmp_path / "refs"
@@ -224,7 +241,9 @@ def test_warns_for_a_floor_method_and_a_metric_whose_floor_is_too_close(tmp_path
     assert "WARNING" in capsys.readouterr().out
 
 
-def _collapsed_copy(ref: Path, dest: Path, metrics_to_floor: bool = False) -> tuple[Path, int]:
+def _collapsed_copy(ref: Path, dest: Path, metrics_to_floor: str | None = None) -> tuple[Path, int]:
+    """A copy of a reference with every success false; with `metrics_to_floor`, each checked metric set
+    to that floor's value (what the broken policy the floor stands for scores)."""
     shutil.copytree(ref, dest)
     ep = dest / "episodes.jsonl"
     recs = [json.loads(x) for x in ep.read_text().splitlines() if x.strip()]
@@ -232,9 +251,9 @@ def _collapsed_copy(ref: Path, dest: Path, metrics_to_floor: bool = False) -> tu
     for r in recs:
         r["success"] = False
         if metrics_to_floor:
-            for name, spec in check.METRIC_CHECKS.items():
-                if spec.floor and name in r.get("metrics", {}) and spec.floor in r["metrics"]:
-                    r["metrics"][name] = r["metrics"][spec.floor]
+            for name in check.METRIC_CHECKS:
+                if name in r.get("metrics", {}) and metrics_to_floor in r["metrics"]:
+                    r["metrics"][name] = r["metrics"][metrics_to_floor]
     ep.write_text("".join(json.dumps(r) + "\n" for r in recs))
     return dest, wins
 
@@ -256,17 +275,20 @@ def test_committed_ci_reference_detects_a_total_collapse(tmp_path, suite):
     assert entries <= failed
 
 
+@pytest.mark.parametrize("floor", sorted(check.FLOORS))
 @pytest.mark.parametrize("suite", ["ablation"])
-def test_committed_ci_reference_detects_a_collapse_to_doing_nothing(tmp_path, suite):
-    """A method that collapsed to holding its pose scores the floor metric: its metric check must fail."""
+def test_committed_ci_reference_detects_a_collapse_to_a_floor(tmp_path, suite, floor):
+    """A method that collapsed to what a floor stands for (holding its pose; playing the mean demo
+    blind) scores that floor: every metric check that claims to detect a collapse must then fail."""
     ref = CI_REFS / suite
     recs = [json.loads(x) for x in (ref / "episodes.jsonl").read_text().splitlines() if x.strip()]
-    if not any(set(r.get("metrics") or {}) & set(check.METRIC_CHECKS) for r in recs):
-        pytest.skip(f"results/reference/ci/{suite} logs no metric of METRIC_CHECKS yet")
-    new, _ = _collapsed_copy(ref, tmp_path / suite, metrics_to_floor=True)
+    logged = {k for r in recs for k in r.get("metrics") or {}}
+    if not logged & set(check.METRIC_CHECKS) or floor not in logged:
+        pytest.skip(f"results/reference/ci/{suite} logs no metric of METRIC_CHECKS with floor {floor}")
+    new, _ = _collapsed_copy(ref, tmp_path / suite, metrics_to_floor=floor)
     checks = compare_runs(ref, new)
-    metric_entries = {c.method_entry for c in checks if c.key[-1] in check.METRIC_CHECKS}
-    assert metric_entries <= {c.method_entry for c in checks if c.regression}
+    claims = [c for c in checks if c.key[-1] in check.METRIC_CHECKS and c.detects_collapse]
+    assert claims and all(c.regression for c in claims)
 
 
 def test_a_cell_missing_from_the_run_is_a_regression(tmp_path):

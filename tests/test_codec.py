@@ -108,7 +108,8 @@ def test_light_codec_trains_in_bfloat16_and_refuses_other_dtypes(videos, tmp_pat
     torch.manual_seed(0)
     codec = LightCodec(LightCodecConfig(channels=16, latent_channels=8, spatial_factor=4, loss="l1",
                                         train_dtype="bfloat16"))
-    losses = codec.fit(videos, steps=60)
+    # one clip at 32 x 32: bfloat16 matmuls are emulated on CPUs without AVX-512 BF16 (15x float32)
+    losses = codec.fit(torch.nn.functional.avg_pool3d(videos[:1], (1, 2, 2)), steps=60)
     assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
     assert all(p.dtype == torch.float32 for p in codec.parameters())  # autocast: the weights stay float32
     codec.save(tmp_path / "codec")

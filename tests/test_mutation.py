@@ -71,16 +71,23 @@ class ZeroDecoderPointAction(PointActionMethod):
         decoder.action_mean.copy_(zero)
 
 
-def _failed_suites(tmp_path, suite: str) -> list[str]:
-    results = run_regression(RegressionOptions(out=tmp_path / "runs", suites=(suite,)), log=lambda m: None)
-    return [r.report for r in results if r.failed]
+def _regression(tmp_path, suite: str):
+    (result,) = run_regression(RegressionOptions(out=tmp_path / "runs", suites=(suite,)), log=lambda m: None)
+    return result
+
+
+def _unflagged_claims(result) -> list[str]:
+    """The checks that claim they can detect a collapse, yet did not fire."""
+    return [f"{c.method_entry} {c.key[3:]}: {c.detectable}" for c in result.checks
+            if c.detects_collapse and not c.regression]
 
 
 def test_an_expert_that_does_nothing_fails_the_smoke_regression(tmp_path):
     with registered_as("expert", IdleExpert):
-        reports = _failed_suites(tmp_path, "smoke")
-    assert reports and "[REGRESSION] Expert (scripted)" in reports[0]
-    assert "[REGRESSION] Random" not in reports[0]  # the method that was not broken is not blamed
+        result = _regression(tmp_path, "smoke")
+    assert result.failed and "[REGRESSION] Expert (scripted)" in result.report
+    assert "[REGRESSION] Random" not in result.report  # the method that was not broken is not blamed
+    assert not _unflagged_claims(result)
     # (the unbroken suite passes the same check: tests/test_runner.py, the smoke run against its reference)
 
 
@@ -88,8 +95,14 @@ def test_an_expert_that_does_nothing_fails_the_smoke_regression(tmp_path):
 @pytest.mark.timeout(2400)  # minutes with the parts cached (make regression); trained first when run alone
 def test_a_pointaction_whose_decoder_returns_zeros_fails_the_ablation_regression(tmp_path):
     with registered_as("pointaction", ZeroDecoderPointAction):
-        reports = _failed_suites(tmp_path, "ablation")
-    assert reports, "the ablation's ci reference did not detect a PointAction whose decoder returns zeros"
-    report = reports[0]
-    for label in ("RGB Only", "XYZ Only -- Robot Only (Ours)", "Oracle 4D (expert future points)"):
-        assert any(line.startswith("[REGRESSION]") and label in line for line in report.splitlines()), label
+        result = _regression(tmp_path, "ablation")
+    assert result.failed, "the ablation's ci reference did not detect a PointAction whose decoder returns zeros"
+    lines = result.report.splitlines()
+    # the oracle row (its action_error; its success too where the reference's has the power) and the
+    # method as a whole (the pooled test)
+    assert any(x.startswith("[REGRESSION] Oracle 4D (expert future points)") and "action_error" in x
+               for x in lines), result.report
+    assert any(x.startswith("[REGRESSION] pointaction [all 7 entries") for x in lines), result.report
+    # and every check that says it can detect a collapse did: a decoder that ignores its input does no
+    # better than the blind floor, so no row the check calls guarded may pass
+    assert not _unflagged_claims(result)
