@@ -29,9 +29,12 @@ class SuiteResult:
     suite: str
     run_dir: Path
     report: str  # harness check's output
-    regressions: int
+    checks: list  # harness.check.CellCheck, one per line of the report
     errors: list = field(default_factory=list)  # units that raised (they count as failures)
-    checks: list = field(default_factory=list)  # harness.check.CellCheck, one per line of the report
+
+    @property
+    def regressions(self) -> int:
+        return sum(c.regression for c in self.checks)
 
     @property
     def failed(self) -> bool:
@@ -60,6 +63,5 @@ def run_regression(opts: RegressionOptions, log: Callable[[str], None] = print) 
         log(report)
         if summary.errors:
             log(f"{len(summary.errors)} unit(s) raised (see {summary.run_dir}/errors.jsonl)")
-        results.append(SuiteResult(suite, summary.run_dir, report, sum(c.regression for c in checks),
-                                   list(summary.errors), checks))
+        results.append(SuiteResult(suite, summary.run_dir, report, checks, list(summary.errors)))
     return results
