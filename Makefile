@@ -24,7 +24,7 @@ doctor: setup
 # The ci runs against their references, then the mutation tests that need their trained parts (cached).
 regression: setup
 	$(HARNESS) regression
-	$(VENV)/bin/python -m pytest -m regression -q -p no:cacheprovider tests/test_mutation.py
+	$(VENV)/bin/python -m pytest -m regression -q -p no:cacheprovider tests/test_mutation.py tests/test_protocol.py
 
 tables: setup
 	$(HARNESS) tables --source paper

@@ -9,6 +9,7 @@ from harness.core.registry import Registry
 from tasks.base import Task
 
 SUITE_DIR = Path(__file__).parent / "suites"
+CORPUS_DIR = Path(__file__).parent / "corpora"
 
 
 def _is_suite_file(obj) -> bool:
@@ -18,6 +19,7 @@ def _is_suite_file(obj) -> bool:
 METHODS: Registry[type[Method]] = Registry("method", base=Method, entry_point_group="harness.methods")
 TASKS: Registry[type[Task]] = Registry("task", base=Task, entry_point_group="harness.tasks")
 SUITES: Registry[Path] = Registry("suite", check=_is_suite_file, entry_point_group="harness.suites")
+CORPORA: Registry[Path] = Registry("corpus", check=_is_suite_file, entry_point_group="harness.corpora")
 
 METHODS.register("random", "methods.reference.random_policy:RandomMethod")
 METHODS.register("expert", "methods.reference.expert:ExpertMethod")
@@ -43,6 +45,15 @@ for _robot, _names in EMBODIMENTS.items():
     for _name in _names:
         _base = _name.split("/")[1].split("@")[0]
         TASKS.register(_name, f"tasks.robosuite.tasks:{_base}{_CLASS_SUFFIX[_robot]}")
+# The pretraining corpus's tasks (harness/corpora/sim-pretrain.yaml): scenes sim15 does not use, on the
+# Panda and the Sawyer. Recorded as video for pretraining only; no suite evaluates them.
+CORPUS_TASKS = {"maniskill/PlaceSphere": "tasks.maniskill.tasks:PlaceSphere",
+                "maniskill/StackPyramid": "tasks.maniskill.tasks:StackPyramid",
+                "maniskill/PlugCharger": "tasks.maniskill.tasks:PlugCharger",
+                "robosuite/PickPlaceMilk": "tasks.robosuite.tasks:PickPlaceMilk",
+                "robosuite/PickPlaceMilk@sawyer": "tasks.robosuite.tasks:PickPlaceMilkSawyer"}
+for _name, _target in CORPUS_TASKS.items():
+    TASKS.register(_name, _target)
 # RoboCasa365, the paper's own tasks: runnable only where robocasa and its assets are installed.
 from tasks.robocasa.adapter import SEEN as _RC_SEEN, UNSEEN as _RC_UNSEEN  # noqa: E402  (no simulator import)
 
@@ -57,3 +68,5 @@ TASK_GROUPS = {"sim15/seen": SIM15_SEEN, "sim15/unseen": SIM15_UNSEEN, "sim15": 
 
 for _path in sorted(SUITE_DIR.glob("*.yaml")):
     SUITES.register(_path.stem, _path)  # a Path, not a "module:attr" string: nothing to import
+for _path in sorted(CORPUS_DIR.glob("*.yaml")):
+    CORPORA.register(f"corpus/{_path.stem}", _path)

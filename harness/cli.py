@@ -44,13 +44,23 @@ def _cmd_list(args) -> int:
             d = TASKS.get(name).describe()
             print(f"{name:32s} {d['simulator']:10s} {d['robot']:8s} {d['horizon']:>7d}  "
                   f"{','.join(d['regimes']):18s} {d['instruction']}")
+    elif args.what == "corpora":
+        from harness.catalog import CORPORA
+        from harness.corpus import load_corpus
+
+        for name in CORPORA.names():
+            spec = load_corpus(Path(CORPORA.get(name)))
+            print(f"{name:24s} v{spec.version}  {spec.clips} clips a source: "
+                  f"{', '.join(s.label for s in spec.sources)}")
     else:
         from harness.suite import load_suite
 
         for name in SUITES.names():
             spec = load_suite(Path(SUITES.get(name)))
             print(f"{name:16s} v{spec.version}  profiles: {', '.join(spec.profiles) or '-'}  {spec.description}")
-    registry = {"methods": METHODS, "tasks": TASKS, "suites": SUITES}[args.what]
+    from harness.catalog import CORPORA
+
+    registry = {"methods": METHODS, "tasks": TASKS, "suites": SUITES, "corpora": CORPORA}[args.what]
     for problem in registry.plugin_problems:
         print(f"harness: warning: {problem}", file=sys.stderr)
     return 0
@@ -160,7 +170,7 @@ def _cmd_demos(args) -> int:
     from harness.catalog import TASKS
     from tasks.demos import DemoConfig, record_demos
 
-    cfg = DemoConfig(task=args.task, n=args.n, robot=args.robot, seed_start=args.seed_start)
+    cfg = DemoConfig(task=args.task, n=args.n, robot=args.robot, seed_start=args.seed_start, codec=args.codec)
     r = record_demos(cfg, TASKS.get(args.task), Path(args.out), progress=lambda m: print(m, file=sys.stderr))
     print(f"{args.out}: {r['episodes']} episodes ({r['frames']} frames) in {r['wall_s']:.0f} s; "
           f"{r['failures']} expert failures logged in meta/failures.jsonl")
@@ -191,8 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="go on without tasks this machine cannot run (e.g. RoboCasa without its assets)")
     r.set_defaults(fn=_cmd_run)
 
-    ls = sub.add_parser("list", help="list registered methods, tasks or suites")
-    ls.add_argument("what", choices=["methods", "tasks", "suites"])
+    ls = sub.add_parser("list", help="list registered methods, tasks, suites or corpora")
+    ls.add_argument("what", choices=["methods", "tasks", "suites", "corpora"])
     ls.set_defaults(fn=_cmd_list)
 
     s = sub.add_parser("show", help="per-cell success table with Wilson 95%% intervals")
@@ -246,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--robot", help="default: the task's robot")
     dm.add_argument("--out", required=True)
     dm.add_argument("--seed-start", type=int, default=0, help="first training seed (test seeds start at 100000)")
+    dm.add_argument("--codec", choices=["av1", "h264", "mp4v"], default="av1",
+                    help="video codec (default av1, what LeRobot writes; mp4v is what the training cache records)")
     dm.set_defaults(fn=_cmd_demos)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")

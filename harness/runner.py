@@ -131,12 +131,16 @@ def plan(opts: RunOptions) -> Plan:
     if problems:
         raise IncompatibleError(f"suite {spec.name!r} (profile {resolved.profile!r}) cannot run:\n  - "
                                 + "\n  - ".join(problems))
-    units = expand(resolved, methods, tasks)
+    from harness.protocol import plan_training
+
+    trains = any(methods[m.method].needs_training for m in resolved.methods)
+    training = plan_training(resolved, tasks, trains, expand_task_groups, TASKS, opts.cache_dir)
+    units = expand(resolved, methods, tasks, training)
     run_id = f"{spec.name}-{resolved.profile}-{short_hash([spec.sha256, resolved.profile], 8)}"
     run_dir = Path(opts.out) if opts.out else Path(opts.results_dir) / run_id
     trainings = train_units(units)
-    folder = {(t.config_hash, t.task): str(t.folder(run_dir).resolve()) for t in trainings}
-    units = [dataclasses.replace(u, checkpoint=folder[(u.config_hash, u.task)]) if u.train_seeds else u
+    folder = {(t.config_hash, t.train_key): str(t.folder(run_dir).resolve()) for t in trainings}
+    units = [dataclasses.replace(u, checkpoint=folder[(u.config_hash, u.train_key)]) if u.train_seeds else u
              for u in units]
     return Plan(resolved, units, run_id, run_dir, trainings)
 
@@ -152,11 +156,24 @@ def manifest_for(p: Plan, opts: RunOptions) -> dict:
                   "test": p.resolved.test_seeds()},
         "tasks": list(p.resolved.tasks), "regimes": list(p.resolved.regimes),
         "methods": [{"method": m.method, "label": m.label, "config": m.config} for m in p.resolved.methods],
+        "training": _training_provenance(p),
         "units": len(p.units), "unit_ids_hash": short_hash(sorted(u.unit_id for u in p.units)),
         "executor": opts.executor, "workers": opts.workers,
         "provenance": provenance.collect(),
         "command": list(opts.argv or sys.argv),
     }
+
+
+def _training_provenance(p: Plan) -> dict:
+    """The manifest's record of the protocol: each training set with its tasks and its corpus."""
+    r = p.resolved
+    sets = {t.train_key: t for t in p.trainings}
+    return {"train_on": list(r.train_on) if r.train_on else "per-task", "pretrain": r.pretrain,
+            "corpus_clips": r.corpus_clips, "post_train_steps": r.post_train_steps,
+            "sets": {k: {"tasks": [list(x) for x in t.tasks],
+                         "corpus": None if t.train_set is None or t.train_set.corpus is None
+                         else {"path": t.train_set.corpus.path, "key": t.train_set.corpus.key}}
+                     for k, t in sorted(sets.items())}}
 
 
 def run(opts: RunOptions) -> RunSummary:
@@ -208,12 +225,12 @@ def _record(outcome, store: RunStore, summary: RunSummary, progress: Progress, l
 def _training_groups(p: Plan, todo: list[EvalUnit]) -> list[list[TrainUnit]]:
     """The (config, task)s that still have units to run and no complete checkpoint, by task. The parts
     a task's units share (demos, one world model) are trained once, whichever unit asks first."""
-    pending = {(u.config_hash, u.task) for u in todo}
-    by_task: dict[str, list[TrainUnit]] = {}
+    pending = {(u.config_hash, u.train_key) for u in todo}
+    by_set: dict[str, list[TrainUnit]] = {}
     for t in p.trainings:
-        if (t.config_hash, t.task) in pending and not is_trained(t, p.run_dir):
-            by_task.setdefault(t.task, []).append(t)
-    return list(by_task.values())
+        if (t.config_hash, t.train_key) in pending and not is_trained(t, p.run_dir):
+            by_set.setdefault(t.train_key, []).append(t)
+    return list(by_set.values())
 
 
 class TrainingQueue:
@@ -265,8 +282,8 @@ def _train_in_turn(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]],
     failed = set()
     for t, seconds, err in (r for g in groups for r in train_group(g, p.run_dir, opts.cache_dir, log)):
         if not _report_training(p, t, seconds, err, store, summary, log):
-            failed.add((t.config_hash, t.task))
-    return [u for u in todo if (u.config_hash, u.task) not in failed]
+            failed.add((t.config_hash, t.train_key))
+    return [u for u in todo if (u.config_hash, u.train_key) not in failed]
 
 
 def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,
@@ -283,7 +300,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     from harness.executors import Outcome, die_with_parent, init_worker, run_in_worker
     from harness.training import PartBusy, train_group_in_worker
 
-    training = {(t.config_hash, t.task) for g in groups for t in g}
+    training = {(t.config_hash, t.train_key) for g in groups for t in g}
     queue = TrainingQueue(round_robin(groups))
     n_train = min(opts.workers, len(queue.jobs))
     log(f"training {len(training)} units of {len(groups)} tasks on {n_train} worker "
@@ -305,7 +322,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
 
         for _ in range(n_train):
             train_next()
-        evaluate([u for u in todo if (u.config_hash, u.task) not in training])
+        evaluate([u for u in todo if (u.config_hash, u.train_key) not in training])
         try:
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
@@ -323,10 +340,10 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
                                 log(f"{t.label} on {t.task} needs a part in the making ({err}); it goes to the "
                                     "back of the training queue")
                             elif _report_training(p, t, s, err, store, summary, log):
-                                ok.add((t.config_hash, t.task))
+                                ok.add((t.config_hash, t.train_key))
                         if busy:
                             queue.put_back(busy)
-                        evaluate([u for u in todo if (u.config_hash, u.task) in ok])
+                        evaluate([u for u in todo if (u.config_hash, u.train_key) in ok])
                         train_next()
                         continue
                     try:

@@ -15,9 +15,14 @@ from harness.core.errors import ConfigError
 from harness.episode_metrics import EPISODE_METRICS
 
 PROFILES = ("ci", "small", "paper")
+# The training scope (docs/protocol.md): what each stage trains on. `train_on` "per-task" (each task
+# on its own demos) or task names / groups (one fit on all of them, evaluated on every task); `pretrain`
+# a corpus (harness/corpora/*.yaml, or a path to one) the 4D backbone is pretrained on first.
+SCOPE_KEYS = {"train_on", "pretrain", "corpus_clips", "post_train_steps"}
 TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
-            "seeds", "profiles", "default_profile", "image_size", "metrics"}
-PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"}
+            "seeds", "profiles", "default_profile", "image_size", "metrics"} | SCOPE_KEYS
+PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"} | SCOPE_KEYS
+PER_TASK = "per-task"
 METHOD_KEYS = {"method", "label", "config", "variant"}
 SEED_KEYS = {"train_start", "test_start"}
 
@@ -53,6 +58,7 @@ class SuiteSpec:
     profiles: dict[str, dict[str, Any]]
     default_profile: str
     metrics: tuple[str, ...] = ()  # per-episode metrics the harness computes (harness/episode_metrics.py)
+    scope: dict[str, Any] = field(default_factory=dict)  # the top level's SCOPE_KEYS, as written
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,12 @@ class ResolvedSuite:
     demos: int | None
     model: str | None
     image_size: tuple[int, int]
+    # The training scope: None trains each task on its own demos; else the names (tasks or groups,
+    # expanded by the runner) of the one training set every task is evaluated from.
+    train_on: tuple[str, ...] | None = None
+    pretrain: str | None = None  # a corpus name (corpus/...) or a corpus YAML path; None: no pretraining
+    corpus_clips: int | None = None  # clips per corpus source (None: the corpus file's own `clips`)
+    post_train_steps: int | None = None  # the pretrained backbone's steps on the training set
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -193,6 +205,7 @@ def load_suite(path: Path) -> SuiteSpec:
     if unknown:
         raise c.fail("metrics", f"episode metrics among {sorted(EPISODE_METRICS)}", unknown)
 
+    scope = {k: raw[k] for k in SCOPE_KEYS if k in raw}
     spec = SuiteSpec(
         name=name, version=version, path=path.resolve(), sha256=hashlib.sha256(raw_bytes).hexdigest(),
         capability=capability, description=str(raw.get("description", "")).strip(),
@@ -200,8 +213,8 @@ def load_suite(path: Path) -> SuiteSpec:
         regimes=c.str_list("regimes", raw.get("regimes", ["id"])),
         methods=tuple(methods), episodes=c.pos_int("episodes", raw.get("episodes", 10)), seeds=seeds,
         image_size=c.image_size("image_size", raw.get("image_size", [128, 128])),
-        profiles=profiles, default_profile=default_profile, metrics=metrics)
-    for pname in profiles:  # fail on a bad profile now, not when someone first runs it
+        profiles=profiles, default_profile=default_profile, metrics=metrics, scope=scope)
+    for pname in profiles or [None]:  # fail on a bad profile (or scope) now, not when someone first runs it
         resolve(spec, pname)
     return spec
 
@@ -228,7 +241,8 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         demos=c.pos_int(f"{where}.demos", demos) if demos is not None else None,
         model=prof.get("model"),
         image_size=c.image_size(f"{where}.image_size", prof["image_size"]) if "image_size" in prof
-        else spec.image_size)
+        else spec.image_size,
+        **_scope(c, spec, prof, where))
     s = spec.seeds
     train = range(s.train_start, s.train_start + (resolved.demos or 0))
     test = range(s.test_start, s.test_start + resolved.episodes)
@@ -236,3 +250,28 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         raise ConfigError(f"{spec.path}: profile {profile!r}: train seeds {train.start}..{train.stop - 1} "
                           f"overlap test seeds {test.start}..{test.stop - 1}; move seeds.test_start")
     return resolved
+
+
+def _scope(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict:
+    """The profile's training scope over the suite's: each key the profile gives replaces the top level's."""
+    merged = {**spec.scope, **{k: v for k, v in prof.items() if k in SCOPE_KEYS}}
+
+    def at(key: str) -> str:
+        return f"{where}.{key}" if key in prof else key
+
+    out: dict[str, Any] = {}
+    train_on = merged.get("train_on", PER_TASK)
+    if train_on != PER_TASK:
+        out["train_on"] = c.str_list(at("train_on"), [train_on] if isinstance(train_on, str) else train_on)
+    pretrain = merged.get("pretrain")
+    if pretrain is not None:
+        if not isinstance(pretrain, str) or not pretrain:
+            raise c.fail(at("pretrain"), "a corpus name (e.g. corpus/sim-pretrain) or a corpus YAML path", pretrain)
+        out["pretrain"] = pretrain
+    for key in ("corpus_clips", "post_train_steps"):
+        if key in merged:
+            out[key] = (c.pos_int if key == "corpus_clips" else c.nonneg_int)(at(key), merged[key])
+    if ("corpus_clips" in out or "post_train_steps" in out) and "pretrain" not in out:
+        key = "corpus_clips" if "corpus_clips" in out else "post_train_steps"
+        raise ConfigError(f"{spec.path}: field '{at(key)}' needs a pretraining corpus: set `pretrain`")
+    return out

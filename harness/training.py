@@ -1,7 +1,11 @@
-"""Training units: a method that learns (`needs_training`) is fitted once per (config, task) on demos
-recorded from the suite's training seeds, before its evaluation units run.
+"""Training units: a method that learns (`needs_training`) is fitted once per (config, training set) on
+demos recorded from the suite's training seeds, before its evaluation units run. The training set is
+the suite's scope (harness/protocol.py): each task's own demos (per-task), or one set of tasks whose
+demos are pooled (a multi-task fit, evaluated on every task of the suite, unseen ones included), with
+the suite's pretraining corpus beside it.
 
     CACHE/demos/<task>-<hash>/                  LeRobot v3 demos, keyed by what makes them
+    CACHE/corpus/<task>-<hash>/                 pretraining-corpus clips (harness/corpus.py)
     CACHE/components/<kind>-<hash>/             trained parts (harness/parts.py), handed to `fit`
                                                 as the request's PartsCache
     RUN/artifacts/train-<train_id>/trained.json  the checkpoint; trained.json is written last
@@ -23,9 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
 
-from harness.core.api import TrainRequest
+from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, DemoSet, TrainRequest
+from harness.core.errors import HarnessError
 from harness.core.identity import short_hash
 from harness.parts import CACHE_VERSION, FolderPartsCache, PartBusy, atomic_dir, parts_busy_raise
+from harness.protocol import TrainingSet
 from harness.units import EvalUnit
 
 
@@ -42,23 +48,39 @@ class TrainUnit:
     train_seeds: tuple[int, int]  # (first, count)
     method_version: int = 1
     identity: dict = field(default_factory=dict)  # Method.identity(): what the config's fields do not say
+    train_set: TrainingSet | None = None  # None: per-task on `task` (units made before scopes existed)
 
     def folder(self, run_dir: Path) -> Path:
         return Path(run_dir) / "artifacts" / f"train-{self.train_id}"
 
+    @property
+    def train_key(self) -> str:
+        return self.train_set.key if self.train_set is not None else self.task
+
+    @property
+    def tasks(self) -> tuple[tuple[str, int], ...]:
+        """(task, version) of every task whose demos it fits on."""
+        return self.train_set.tasks if self.train_set is not None else ((self.task, self.task_version),)
+
 
 def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
-    """One training unit per (method config, task) among the evaluation units that need one."""
+    """One training unit per (method config, training set) among the evaluation units that need one."""
     out: dict[str, TrainUnit] = {}
     for u in units:
         if u.train_seeds is None:
             continue
-        ident = {"method": u.method, "config": u.config, "task": u.task, "task_version": u.task_version,
+        tset = u.train_set
+        shared = tset is not None and tset.identity() is not None
+        # Per-task without a corpus: the id as it was before scopes, so committed runs keep their ids.
+        where = ({"training": tset.identity()} if shared else {"task": u.task, "task_version": u.task_version})
+        ident = {"method": u.method, "config": u.config, **where,
                  "image_size": list(u.image_size), "train_seeds": list(u.train_seeds),
                  "method_version": u.method_version, **({"identity": u.identity} if u.identity else {})}
         tid = short_hash(ident, 20)
-        out.setdefault(tid, TrainUnit(tid, u.method, u.label, u.config, u.config_hash, u.task, u.task_version,
-                                      tuple(u.image_size), tuple(u.train_seeds), u.method_version, u.identity))
+        name = tset.name if tset is not None else u.task
+        version = u.task_version if tset is None or tset.per_task else 0
+        out.setdefault(tid, TrainUnit(tid, u.method, u.label, u.config, u.config_hash, name, version,
+                                      tuple(u.image_size), tuple(u.train_seeds), u.method_version, u.identity, tset))
     return list(out.values())
 
 
@@ -95,28 +117,91 @@ def is_trained(unit: TrainUnit, run_dir: Path) -> bool:
     return (unit.folder(run_dir) / "trained.json").is_file()
 
 
-def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], None] = print) -> Path:
-    """Fit the method for one (config, task), unless its checkpoint is already complete."""
-    from harness.catalog import METHODS
+class MultiTaskDemos(DemoSet):
+    """The demos of several tasks as one training set: each chunk carries its task and instruction."""
+
+    def __init__(self, name: str, members: dict[str, DemoSet]) -> None:
+        if not members:
+            raise ValueError(f"training set {name!r} has no task")
+        self.name, self.members = name, dict(members)
+
+    @property
+    def key(self) -> str:
+        return f"set-{short_hash({t: d.key for t, d in self.members.items()}, 12)}"
+
+    @property
+    def path(self) -> Path:
+        return Path(next(iter(self.members.values())).path).parent
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        return tuple(self.members)
+
+    @property
+    def instruction(self) -> str:
+        said = {d.instruction for d in self.members.values()}
+        if len(said) > 1:
+            raise ValueError(f"training set {self.name!r} has {len(said)} instructions: read each chunk's")
+        return said.pop()
+
+    def chunks(self, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> list[dict]:
+        out = []
+        for task, demos in self.members.items():
+            instruction = demos.instruction
+            out.extend({**c, "task": task, "instruction": instruction} for c in demos.chunks(frames, stride))
+        return out
+
+
+def training_demos(unit: TrainUnit, cache_dir: Path, log: Callable[[str], None]) -> DemoSet:
+    """The unit's training set, its demos recorded first where the cache lacks them. One task under
+    per-task training is that task's demo folder itself (so its parts keep their keys)."""
     from tasks.demos import RecordedDemos
+
+    folders = {t: ensure_demos(cache_dir, t, v, unit.train_seeds, unit.image_size, log) for t, v in unit.tasks}
+    if unit.train_set is None or unit.train_set.per_task:
+        return RecordedDemos(next(iter(folders.values())))
+    return MultiTaskDemos(unit.task, {t: RecordedDemos(f) for t, f in folders.items()})
+
+
+def training_corpus(unit: TrainUnit, cache_dir: Path, log: Callable[[str], None]):
+    """The unit's pretraining corpus (a VideoCorpus recorded on first need), or None."""
+    ref = unit.train_set.corpus if unit.train_set is not None else None
+    if ref is None:
+        return None
+    from harness.corpus import RecordedCorpus, load_corpus
+
+    corpus = RecordedCorpus(load_corpus(Path(ref.path)), cache_dir, unit.image_size, ref.clips, log)
+    if corpus.key != ref.key:
+        raise HarnessError(f"corpus {ref.path} changed since the run was planned (key {ref.key} -> {corpus.key}); "
+                           "run the command again to plan with it")
+    return corpus
+
+
+def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], None] = print) -> Path:
+    """Fit the method for one (config, training set), unless its checkpoint is already complete."""
+    from harness.catalog import METHODS
 
     folder = unit.folder(run_dir)
     if is_trained(unit, run_dir):
         return folder
     t0 = time.perf_counter()
-    demos = ensure_demos(cache_dir, unit.task, unit.task_version, unit.train_seeds, unit.image_size, log)
+    demos = training_demos(unit, cache_dir, log)
+    corpus = training_corpus(unit, cache_dir, log)
     t_demos = time.perf_counter() - t0
     cls = METHODS.get(unit.method)
     method = cls(cls.Config(**unit.config))
 
     def build(tmp: Path) -> None:
-        timings = method.fit(TrainRequest(task=unit.task, demos=RecordedDemos(demos), parts=parts_cache(cache_dir),
+        timings = method.fit(TrainRequest(task=unit.task, demos=demos, parts=parts_cache(cache_dir),
                                           out=tmp, image_size=unit.image_size, seed=unit.train_seeds[0],
-                                          log=log)) or {}
+                                          log=log, pretrain=corpus)) or {}
         (tmp / "trained.json").write_text(json.dumps({
             "train_id": unit.train_id, "method": unit.method, "label": unit.label, "task": unit.task,
             "config": unit.config, "train_seeds": list(unit.train_seeds), "image_size": list(unit.image_size),
-            "demos": str(demos),
+            # What reached the fit (tests/test_protocol.py checks no unseen task is among them).
+            "trained_on": [t for t, _ in unit.tasks], "demos": str(demos.path), "demos_key": demos.key,
+            "corpus": None if corpus is None else {"name": corpus.name, "key": corpus.key,
+                                                   "sources": [s.label for s in corpus.spec.sources]},
             "demos_s": round(t_demos, 2), "fit_s": round(time.perf_counter() - t0 - t_demos, 2),
             "timings": timings, "finished_at": round(time.time(), 3)}, indent=2, default=str))
 

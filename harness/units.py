@@ -21,6 +21,8 @@ def build_config(method_cls: type, entry: MethodEntry, resolved: ResolvedSuite) 
         overlay["model"] = resolved.model
     if resolved.demos is not None and "demos" in fields and "demos" not in overlay:
         overlay["demos"] = resolved.demos  # a trained method's demo count is part of what it is
+    if resolved.post_train_steps is not None and "post_train_steps" in fields and "post_train_steps" not in overlay:
+        overlay["post_train_steps"] = resolved.post_train_steps  # the pretrained backbone's steps on the set
     unknown = sorted(set(overlay) - set(fields))
     if unknown:
         raise ConfigError(
@@ -74,11 +76,18 @@ class EvalUnit:
     method_version: int = 1
     identity: dict = dataclasses.field(default_factory=dict)  # Method.identity(), in the id when not empty
     metrics: tuple[str, ...] = ()  # per-episode metrics to compute (the suite's `metrics`); not in the id
+    # What a trained method's training unit fits on (harness/protocol.py); its identity is in the id.
+    train_set: Any = None  # harness.protocol.TrainingSet | None
+
+    @property
+    def train_key(self) -> str | None:
+        """The training set among the plan's (the task itself under per-task training)."""
+        return self.train_set.key if self.train_set is not None else None
 
 
 def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
              image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None,
-             method_version: int = 1, extra: dict | None = None) -> dict:
+             method_version: int = 1, extra: dict | None = None, training: dict | None = None) -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
     ident = {"method": method, "config": config, "task": task, "task_version": task_version,
              "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
@@ -87,10 +96,14 @@ def identity(method: str, config: dict, task: str, task_version: int, horizon: i
         ident["method_version"] = method_version
     if extra:  # Method.identity(): e.g. the training budget a size names (empty: ids as before it existed)
         ident["identity"] = extra
+    if training:  # a shared training set or a corpus (TrainingSet.identity; None: per-task, ids as before)
+        ident["training"] = training
     return ident
 
 
-def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type]) -> list[EvalUnit]:
+def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type],
+           training: dict[str, Any] | None = None) -> list[EvalUnit]:
+    """The suite's units; `training`: each task's TrainingSet (harness/protocol.py), for trained methods."""
     units = []
     for entry in resolved.methods:
         config = build_config(methods[entry.method], entry, resolved)
@@ -102,10 +115,12 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
         mversion = methods[entry.method].version
         for task_name in resolved.tasks:
             tcls = tasks[task_name]
+            tset = (training or {}).get(task_name) if trained else None
+            tident = tset.identity() if tset is not None else None
             for regime in [r for r in resolved.regimes if r in tcls.regimes]:
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
-                                     seed, resolved.image_size, train_seeds, mversion, extra)
+                                     seed, resolved.image_size, train_seeds, mversion, extra, tident)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
@@ -114,7 +129,7 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
                         image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion,
-                        identity=extra, metrics=resolved.metrics))
+                        identity=extra, metrics=resolved.metrics, train_set=tset))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

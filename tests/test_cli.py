@@ -21,7 +21,9 @@ def test_list_methods_tasks_suites(capsys):
     code, out, _ = run_cli(capsys, "list", "methods")
     assert code == 0 and "random" in out and "expert" in out
     code, out, _ = run_cli(capsys, "list", "suites")
-    assert code == 0 and "smoke" in out
+    assert code == 0 and "smoke" in out and "simulation" in out
+    code, out, _ = run_cli(capsys, "list", "corpora")
+    assert code == 0 and "corpus/sim-pretrain" in out and "robosuite/PickPlaceMilk@sawyer" in out
 
 
 @pytest.mark.parametrize("args,needle", [

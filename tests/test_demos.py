@@ -52,8 +52,10 @@ def test_layout_follows_lerobot_v3(dataset):
     for feat in ("observation.state", "action", "action.ee_pose"):
         width = info["features"][feat]["shape"][0]
         assert {len(x) for x in data[feat]} == {width}
-    stats = json.loads((root / "meta" / "stats.json").read_text())
-    assert set(stats) == {"observation.state", "action"}
+    stats = json.loads((root / "meta" / "stats.json").read_text())  # LeRobot's: every feature, quantiles too
+    assert set(stats) == set(info["features"])
+    assert all(set(s) == {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"}
+               for s in stats.values())
 
 
 def test_read_downsamples_to_49_frames_and_rebuilds_xyz(dataset):

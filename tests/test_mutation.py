@@ -106,3 +106,18 @@ def test_a_pointaction_whose_decoder_returns_zeros_fails_the_ablation_regression
     # and every check that says it can detect a collapse did: a decoder that ignores its input does no
     # better than the blind floor, so no row the check calls guarded may pass
     assert not _unflagged_claims(result)
+
+
+@pytest.mark.regression
+@pytest.mark.timeout(2400)
+def test_a_broken_pointaction_and_an_idle_expert_fail_the_simulation_regression(tmp_path):
+    """The simulation suite's reference guards each method it covers: both mutants in one run (the parts
+    are the multi-task fit `make regression` just made), each flagged, the unbroken random row not."""
+    with registered_as("pointaction", ZeroDecoderPointAction), registered_as("expert", IdleExpert):
+        result = _regression(tmp_path, "simulation")
+    assert result.failed
+    lines = result.report.splitlines()
+    assert any(x.startswith("[REGRESSION] Expert (scripted)") for x in lines), result.report
+    assert any(x.startswith("[REGRESSION] PointAction oracle-4d") for x in lines), result.report
+    assert not any(x.startswith("[REGRESSION] Random") for x in lines), result.report
+    assert not _unflagged_claims(result)

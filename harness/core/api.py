@@ -33,7 +33,8 @@ PAPER_FRAMES = 49
 
 __all__ = ["CAPABILITIES", "POLICY", "WORLD_MODEL", "EE_CONTROL", "STEPS_PER_CHUNK_STEP", "PAPER_FRAMES",
            "CameraSpec", "Observation", "ActionChunk", "Rollout4D", "TaskSpec", "TaskInfo", "Policy",
-           "WorldModel", "PrivilegedAccess", "Episode", "DemoSet", "PartsCache", "TrainRequest", "Method"]
+           "WorldModel", "PrivilegedAccess", "Episode", "DemoSet", "VideoCorpus", "PartsCache", "TrainRequest",
+           "Method"]
 
 
 @dataclass(frozen=True)
@@ -176,13 +177,38 @@ class DemoSet(ABC):
 
     @property
     @abstractmethod
-    def instruction(self) -> str: ...
+    def instruction(self) -> str:
+        """The instruction of a single-task set (a multi-task set's chunks each carry their own)."""
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The tasks the demos are of (one for a per-task training set)."""
+        return ()
 
     @abstractmethod
     def chunks(self, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> list[dict]:
         """Each demo's first chunk in the chunk time base: rgb, xyz, robot_mask, valid (T, H, W[, 3]),
-        state (T, D), ee_pose (T, 7), episode_index, intrinsics, cam2world. Read-only arrays, read once
-        per process while the folder is unchanged."""
+        state (T, D), ee_pose (T, 7), episode_index, intrinsics, cam2world, and (in a multi-task set)
+        task and instruction. Read-only arrays, read once per process while the folder is unchanged."""
+
+
+class VideoCorpus(ABC):
+    """A pretraining corpus (the role of DROID and BridgeData V2): RGB + XYZ clips of tasks and arms other
+    than the evaluated ones, with their instructions; no actions. Read through the harness."""
+
+    @property
+    @abstractmethod
+    def key(self) -> str:
+        """A content id of the corpus: parts pretrained on it include it in their keys."""
+
+    @property
+    @abstractmethod
+    def name(self) -> str: ...
+
+    @abstractmethod
+    def clips(self, frames: int = PAPER_FRAMES, stride: int = STEPS_PER_CHUNK_STEP) -> list[dict]:
+        """Each clip in the chunk time base: rgb, xyz, valid (T, H, W[, 3]), intrinsics, cam2world,
+        instruction, source (the task or dataset it came from), success (the recorded run's)."""
 
 
 class PartsCache(ABC):
@@ -199,13 +225,15 @@ class PartsCache(ABC):
 class TrainRequest:
     """What `Method.fit` receives."""
 
-    task: str  # registry name of the task the demos are of
-    demos: DemoSet  # recorded from the suite's training seeds
+    task: str  # the training set: a task's registry name (per-task scope) or the set's name (e.g. sim15/seen)
+    demos: DemoSet  # recorded from the suite's training seeds, of every task in the set
     parts: PartsCache
     out: Path  # where the checkpoint goes (`Method.load` reads it back)
     image_size: tuple[int, int]
     seed: int  # the first training seed: every random draw of training derives from it
     log: Callable[[str], None] = print
+    # The suite's pretraining corpus (`pretrain:`), for methods with a pretrained backbone; None: none.
+    pretrain: VideoCorpus | None = None
 
 
 class Method:

@@ -2,8 +2,15 @@
 # config per row, each trained per task on demos of the training seeds, evaluated on the seen tasks
 # in ID and OOD-Env. oracle-4d (the expert's ground-truth future robot points, same seed) is the
 # decoder's ceiling, not a row of the paper.
+#
+# Scope: per-task, not the simulation suite's protocol (train_on: sim15/seen, pretrain: corpus/sim-pretrain).
+# Why: every row shares whatever scope is chosen, so the comparison the table makes (decoder inputs) does
+# not depend on it; and its committed small run (results/ablation-small) and ci reference were trained
+# per task, so moving it means retraining both (about 3 h and 10 min on 2 cores). Setting the two fields
+# here (and bumping `version`) moves it; docs/protocol.md.
 name: ablation
 version: 1
+train_on: per-task
 description: PointAction decoder-input variants (+ the oracle-4d ceiling) on seen tasks
 capability: policy
 tasks: [sim15/seen]

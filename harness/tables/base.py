@@ -112,9 +112,16 @@ class Num:
     digits: int = 1
     bold: bool = False
     pad: bool = True  # \phantom{0} before a single-digit value, so columns align as in the paper
+    interval: tuple[float, float] | None = None  # a 95 % interval in the value's units, shown after it
 
     def text(self) -> str:
         return "-" if self.value is None else f"{self.value:.{self.digits}f}"
+
+    def _interval(self) -> str:
+        if self.interval is None or self.value is None:
+            return ""
+        lo, hi = self.interval
+        return f"[{lo:.{self.digits}f}, {hi:.{self.digits}f}]"
 
     def shown(self) -> float | None:
         return None if self.value is None else round(self.value, self.digits)
@@ -125,10 +132,12 @@ class Num:
         s = self.text()
         if self.pad and abs(self.value) < 10 and not s.startswith("-"):
             s = r"\phantom{0}" + s
-        return rf"\textbf{{{s}}}" if self.bold else s
+        s = rf"\textbf{{{s}}}" if self.bold else s
+        return s + (rf"\,{{\scriptsize{self._interval()}}}" if self.interval is not None else "")
 
     def md(self) -> str:
-        return f"**{self.text()}**" if self.bold and self.value is not None else self.text()
+        s = f"**{self.text()}**" if self.bold and self.value is not None else self.text()
+        return s + (f" {self._interval()}" if self.interval is not None and self.value is not None else "")
 
 
 def mark_best(nums: list[Num], higher_is_better: bool = True) -> None:
@@ -185,7 +194,11 @@ def source_note(rs: ResultSet) -> str:
     if rs.kind == "paper":
         return "Numbers as published in the paper (results/paper)."
     runs = ", ".join(sorted({m.get("run_id", "?") for m in rs.manifests}))
-    return f"Numbers from this harness's runs ({runs}); not the paper's."
+    tasks = {t for m in rs.manifests for t in m.get("tasks", [])}
+    on = ""
+    if tasks and not any(t.startswith("robocasa/") for t in tasks):
+        on = " on sim15 tasks (ManiSkill3 and robosuite, in the roles of RoboCasa365's; not RoboCasa365)"
+    return f"Numbers from this harness's runs ({runs}){on}; not the paper's."
 
 
 class Table:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from harness.results import ResultSet
 from harness.tables.base import Num, Rendered, Skipped, Table, column_label, mark_best, md_table, md_text, \
     source_note, table_env
-from harness.tables.query import cell_value, columns, select, short_task
+from harness.tables.query import cell_value, columns, select, short_task, success_interval
 
 PAPER_ORDER = ["gr00t-n1.5", "pi0", "vpp", "cosmos-policy", "pointaction"]
 SUITES = ("simulation",)
@@ -20,7 +20,12 @@ class PerTaskTable(Table):
     def build(self, rs: ResultSet) -> Rendered | Skipped:
         df = select(rs, "success_rate", SUITES, ("id", "ood-env", "ood-task"))
         df = df[~df["aggregate"].astype(bool)] if len(df) else df
-        cols = columns(df, PAPER_ORDER if rs.kind == "paper" else None) if len(df) else []
+        # A run's columns include its variant rows (PointAction's oracle-4d ceiling).
+        cols = columns(df, PAPER_ORDER if rs.kind == "paper" else None,
+                       variant=None if rs.kind == "paper" else False) if len(df) else []
+
+        def iv(c, regime, tasks=None):  # intervals for our runs; the paper's tables print none
+            return success_interval(df, c, regime, tasks) if rs.kind == "runs" else None
         if not cols:
             return Skipped(self.name, "needs per-task success_rate cells (not aggregates) in regimes "
                            "id / ood-env / ood-task" + (" from a `simulation` suite run" if rs.kind == "runs" else ""))
@@ -69,11 +74,14 @@ class PerTaskTable(Table):
                         sums[i][0].append(a)
                     if b is not None:
                         sums[i][1].append(b)
-                    pairs.append((Num(pct(a), 0), Num(pct(b), 0)))
+                    pairs.append((Num(pct(a), 0, interval=iv(c, "id", [t])),
+                                  Num(pct(b), 0, interval=iv(c, "ood-env", [t]))))
                 pair_row(short_task(t), pairs)
             tex.append(rf"\cmidrule(lr){{1-{ncol}}}")
-            avg = [(Num(100 * sum(a) / len(a) if a else None, 1, pad=False),
-                    Num(100 * sum(b) / len(b) if b else None, 1, pad=False)) for a, b in sums]
+            avg = [(Num(100 * sum(a) / len(a) if a else None, 1, pad=False,
+                        interval=iv(c, "id", seen)),
+                    Num(100 * sum(b) / len(b) if b else None, 1, pad=False,
+                        interval=iv(c, "ood-env", seen))) for c, (a, b) in zip(cols, sums)]
             pair_row(r"\textbf{Seen-task Avg.}", avg)
         if unseen:
             if seen:
@@ -89,15 +97,18 @@ class PerTaskTable(Table):
                     missing |= v is None
                     if v is not None:
                         sums2[i].append(v)
-                    nums.append(Num(pct(v), 0, pad=False))
+                    nums.append(Num(pct(v), 0, pad=False, interval=iv(c, "ood-task", [t])))
                 single_row(short_task(t), nums)
             tex.append(rf"\cmidrule(lr){{1-{ncol}}}")
             single_row(r"\textbf{Unseen-task Avg.}",
-                       [Num(100 * sum(s) / len(s) if s else None, 1, pad=False) for s in sums2])
+                       [Num(100 * sum(s) / len(s) if s else None, 1, pad=False,
+                            interval=iv(c, "ood-task", unseen)) for c, s in zip(cols, sums2)])
         tex += [r"\bottomrule", r"\end{tabular}"]
         caption = (r"\textbf{" + self.title.replace("%", r"\%") + r".} \emph{Top block:} seen tasks, each cell ID\,$\mid$\,OOD-Env; "
                    r"\emph{bottom block:} unseen tasks, OOD-Task. Averages are means of the per-task cells. "
                    r"\textbf{Bold} marks the best result per row (per regime).")
+        if rs.kind == "runs":
+            caption += " In brackets: Wilson 95 \\% intervals (of the pooled successes, for averages)."
         if missing:
             caption += " - marks a cell with no results."
         caption += " " + source_note(rs)

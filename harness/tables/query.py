@@ -84,3 +84,19 @@ def cell_value(df: pd.DataFrame, col: Column, task: str, regime: str) -> float |
 
 def short_task(task: str) -> str:
     return task.split("/", 1)[-1]
+
+
+def success_interval(df: pd.DataFrame, col: Column, regime: str, tasks: list[str] | None = None
+                     ) -> tuple[float, float] | None:
+    """The Wilson 95 % interval (in %) of a column's successes pooled over its per-task cells of a regime
+    (of `tasks`, where given); None where the cells carry no episode counts (the paper's)."""
+    from harness.stats import wilson_interval
+
+    d = of_column(df, col)
+    d = d[(d["regime"] == regime) & ~d["aggregate"].astype(bool)]
+    if tasks is not None:
+        d = d[d["task"].isin(tasks)]
+    if not len(d) or "successes" not in d.columns or d["successes"].isna().any() or d["n"].isna().any():
+        return None
+    lo, hi = wilson_interval(int(d["successes"].sum()), int(d["n"].sum()))
+    return 100 * lo, 100 * hi

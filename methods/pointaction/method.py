@@ -68,6 +68,10 @@ VARIANTS = {
 # its own size, and no stage 1 (the checkpoint is the RGB-pretrained model, LVP's role).
 PRETRAINED_WORLD = dict(xyz_reference="first", dit="", rgb_steps=0)
 
+# PointActionConfig.geometry: the world-model settings each choice overrides in the budget's.
+GEOMETRIES = {"budget": {}, "any-camera": dict(xyz_coding="change", xyz_reference="first", background_snap=0.0,
+                                               colour_snap_depth=0.0)}
+
 @dataclass(frozen=True)
 class PointActionConfig:
     model: str = "tiny"  # the parts' sizes and training budget: tiny | small | paper (budgets.BUDGETS)
@@ -83,6 +87,17 @@ class PointActionConfig:
     # with PRETRAINED_REQUIRES' and PRETRAINED_WORLD's settings); "": the world model is built and trained
     # here. At "" it is left out of unit ids, which stay what they were before the field existed.
     pretrained: str = field(default="", metadata={OMIT_AT_DEFAULT: True})
+    # Under a suite's `pretrain:` corpus: the pretrained backbone's steps on the training set (stage 2's
+    # objective; the paper's 1,000 on the seen split). 0: used as pretrained. Ignored without a corpus.
+    post_train_steps: int = field(default=0, metadata={OMIT_AT_DEFAULT: True})
+    # How the world model codes XYZ: "budget" (the size's own coding) or "any-camera" (changes measured from
+    # each clip's own first frame, nothing snapped onto one camera's background: what a training set or
+    # corpus recorded by several cameras needs; the tiny and paper budgets already code so). GEOMETRIES.
+    geometry: str = field(default="budget", metadata={OMIT_AT_DEFAULT: True})
+    # What the world model generates from: "given" (the first RGB frame and the simulator's first-frame
+    # XYZ) or "generated" (the first RGB frame alone, the paper's input; needs geometry "any-camera").
+    # The simulation suite sets the paper's; "given" is the default that older runs were made with.
+    first_xyz: str = field(default="given", metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -97,6 +112,12 @@ class PointActionConfig:
             raise ValueError(f"replan_every {self.replan_every}: 0 (open loop) or 1..{self.frames} chunk steps")
         if self.segmenter not in ("learned", "sam3"):
             raise ValueError(f"segmenter {self.segmenter!r}: 'learned' or 'sam3'")
+        if self.geometry not in GEOMETRIES:
+            raise ValueError(f"pointaction geometry {self.geometry!r}: choose one of {list(GEOMETRIES)}")
+        if self.first_xyz not in ("given", "generated"):
+            raise ValueError(f"pointaction first_xyz {self.first_xyz!r}: 'given' or 'generated'")
+        if self.post_train_steps < 0:
+            raise ValueError(f"pointaction post_train_steps {self.post_train_steps}: 0 or more")
         if self.pretrained and not Path(self.pretrained).is_dir():
             raise ValueError(f"pointaction pretrained {self.pretrained!r}: no such folder; give a diffusers-format "
                              "Wan 2.1 / LVP folder (transformer/, vae/), or '' to train the world model here")
@@ -136,6 +157,12 @@ class PointActionMethod(Method):
         return None if task.has_expert else "no scripted expert to record training demos from"
 
     def config_problems(self) -> list[str]:
+        if self.variant.source == "generated":
+            try:  # the world model this config trains, checked before any demo is recorded
+                replace(self.budget.world, first_xyz=self.config.first_xyz, **GEOMETRIES[self.config.geometry])
+            except ValueError as e:
+                return [f"model {self.config.model!r} with first_xyz {self.config.first_xyz!r} and geometry "
+                        f"{self.config.geometry!r}: {e}"]
         if self.config.segmenter == "sam3" and self.variant.source == "generated" and "robot" in self.variant.inputs:
             from methods.pointaction.segmenter import SAM3Segmenter
 
@@ -166,13 +193,17 @@ class PointActionMethod(Method):
                 timings["load_demos_s"] = round(time.perf_counter() - t0, 2)
             return loaded[0]
 
-        instruction = request.demos.instruction
+        def instructions() -> list[str]:
+            # A multi-task set's chunks carry their task's instruction; a per-task set has one.
+            return [c.get("instruction") or request.demos.instruction for c in clips()]
+
         paths = {}
 
-        def part(kind: str, spec: dict, build, extra: dict | None = None) -> Path:
-            # The method's version is in the key: parts made by older code are never reused.
-            key = {"spec": spec, "demos": request.demos.key, "seed": request.seed, "version": self.version,
-                   **on_device, **(extra or {})}
+        def part(kind: str, spec: dict, build, extra: dict | None = None, on_demos: bool = True) -> Path:
+            # The method's version is in the key: parts made by older code are never reused. A part not
+            # made from the demos (the corpus-pretrained backbone) leaves them out: every training set shares it.
+            key = {"spec": spec, **({"demos": request.demos.key} if on_demos else {}), "seed": request.seed,
+                   "version": self.version, **on_device, **(extra or {})}
 
             def build_with_provenance(d: Path) -> None:
                 # Called only if this process builds it (another worker may have, meanwhile).
@@ -181,8 +212,10 @@ class PointActionMethod(Method):
                 request.log(f"[pointaction {request.task}] training {kind} -> {d.name.removesuffix('.partial')}")
                 build(d)
                 timings[f"{kind}_s"] = round(time.perf_counter() - t, 2)
+                made_from = ({"task": request.task, "demos": str(request.demos.path)} if on_demos
+                             else {"corpus": (extra or {}).get("corpus")})
                 (d / "made_from.json").write_text(json.dumps(
-                    {"kind": kind, "spec": spec, "task": request.task, "demos": str(request.demos.path),
+                    {"kind": kind, "spec": spec, **made_from,
                      "seed": request.seed, "device": device_name(device), "train_s": timings[f"{kind}_s"]},
                     indent=2))
 
@@ -197,7 +230,8 @@ class PointActionMethod(Method):
              lambda d: _train_decoder(request.demos.chunks(cfg.frames + shifts, cfg.stride) if shifts else clips(),
                                       decoder, budget, request.seed, d, request.log, device))
         if v.source == "generated":
-            world = replace(budget.world, text_encoder=cfg.text_encoder)
+            world = replace(budget.world, text_encoder=cfg.text_encoder, first_xyz=cfg.first_xyz,
+                            **GEOMETRIES[cfg.geometry])
             base = {}
             if cfg.pretrained:
                 from methods.pointaction.pretrained import PRETRAINED_REQUIRES, pretrained_fingerprint
@@ -205,8 +239,27 @@ class PointActionMethod(Method):
                 world = replace(world, **PRETRAINED_REQUIRES, **PRETRAINED_WORLD,
                                 pretrained=str(Path(cfg.pretrained).resolve()))
                 base = {"pretrained_fingerprint": pretrained_fingerprint(world.pretrained)}  # the folder's content
-            part("world", config_dict(world), lambda d: _train_world(clips(), instruction, world, request.seed, d,
-                                                                     request.log, device), base)
+            corpus = request.pretrain
+            if corpus is None:
+                part("world", config_dict(world), lambda d: _train_world(clips(), instructions(), world, request.seed,
+                                                                         d, request.log, device), base)
+            else:
+                # Pretrained once per (corpus, config), whatever the training set; then post-trained on the set.
+                def pretrain(d: Path) -> None:
+                    films = corpus.clips(cfg.frames, cfg.stride)
+                    request.log(f"[pointaction] pretraining the 4D backbone on corpus {corpus.name}: {len(films)} "
+                                f"clips of {len({c['source'].split('#')[0] for c in films})} sources")
+                    _train_world(films, [c["instruction"] for c in films], world, request.seed, d, request.log, device)
+
+                pre = part("world-pretrain", config_dict(world), pretrain, {**base, "corpus": corpus.key},
+                           on_demos=False)
+                paths["world-pretrain"] = str(pre)
+                if cfg.post_train_steps:
+                    part("world", config_dict(world), lambda d: _post_train_world(
+                        pre, clips(), instructions(), cfg.post_train_steps, request.seed, d, request.log, device),
+                        {**base, "pretrained_part": pre.name, "post_train_steps": cfg.post_train_steps})
+                else:
+                    paths["world"] = str(pre)
             if "robot" in v.inputs and cfg.segmenter == "learned":
                 part("segmenter", {"segmenter": config_dict(budget.segmenter), "steps": budget.segmenter_steps},
                      lambda d: _train_segmenter(clips(), budget.segmenter, budget.segmenter_steps, request.seed, d,
@@ -216,8 +269,10 @@ class PointActionMethod(Method):
                      lambda d: _train_depth(clips(), budget.depth, budget.depth_steps, request.seed, d, request.log,
                                             device))
         Path(request.out).mkdir(parents=True, exist_ok=True)
+        tasks = list(request.demos.tasks) or [request.task]
         (Path(request.out) / "components.json").write_text(json.dumps(
-            {"variant": cfg.variant, "parts": paths, "instruction": instruction}, indent=2))
+            {"variant": cfg.variant, "parts": paths, "trained_on": tasks,
+             "corpus": None if request.pretrain is None else request.pretrain.key}, indent=2))
         return timings
 
     def load(self, directory: Path) -> None:
@@ -374,18 +429,47 @@ def _train_decoder(clips: list[dict], cfg: DecoderConfig, budget: Budget, seed: 
     save_decoder(model, folder)
 
 
-def _train_world(clips: list[dict], instruction: str, cfg: WorldModelConfig, seed: int, folder: Path, log,
+def _train_world(clips: list[dict], instructions: list[str], cfg: WorldModelConfig, seed: int, folder: Path, log,
                  device: torch.device = torch.device("cpu")) -> None:
     from methods.pointaction.world_model import PointWorldModel
 
+    _check_cameras(cfg, clips)
     # Seeded before the weights are made: otherwise their init is whatever a worker drew before.
     torch.manual_seed(seed)
     wm = PointWorldModel(cfg).to(device)
     rgb = np.stack([c["rgb"] for c in clips])
     xyz = np.stack([c["xyz"] for c in clips])
-    wm.fit(rgb, xyz, [instruction] * len(clips), seed=seed, log=log,
-           cam2world=np.stack([c["cam2world"] for c in clips]))
+    wm.fit(rgb, xyz, list(instructions), seed=seed, log=log, cam2world=np.stack([c["cam2world"] for c in clips]))
     wm.save(folder)
+
+
+def _post_train_world(pretrained: Path, clips: list[dict], instructions: list[str], steps: int, seed: int,
+                      folder: Path, log, device: torch.device = torch.device("cpu")) -> None:
+    from methods.pointaction.world_model import PointWorldModel
+
+    wm = PointWorldModel.load(pretrained).to(device)
+    _check_cameras(wm.cfg, clips)
+    wm.post_train(np.stack([c["rgb"] for c in clips]), np.stack([c["xyz"] for c in clips]), list(instructions),
+                  steps, seed=seed, log=log, cam2world=np.stack([c["cam2world"] for c in clips]))
+    wm.save(folder)
+
+
+# Codings that measure from one fixed camera (its centre, or its median scene).
+_ONE_CAMERA = ("ray-depth", "log-depth")
+
+
+def _check_cameras(cfg: WorldModelConfig, clips: list[dict]) -> None:
+    """Clips from several cameras (a multi-task set, a corpus) need a coding that measures from each clip's
+    own first frame: say which setting gives one, rather than fail deep in the coding."""
+    if cfg.xyz_coding not in _ONE_CAMERA and cfg.xyz_reference != "scene":
+        return
+    centres = np.stack([np.asarray(c["cam2world"], np.float64)[:3, 3] for c in clips])
+    spread = float(np.abs(centres - centres[0]).max())
+    if spread > 1e-4:
+        raise ValueError(f"the world model's xyz_coding {cfg.xyz_coding!r} / xyz_reference {cfg.xyz_reference!r} "
+                         f"measures from one fixed camera, but these {len(clips)} clips come from cameras up to "
+                         f"{spread:.2f} m apart (several tasks or a corpus); set the pointaction config "
+                         "`geometry: any-camera`")
 
 
 def _train_segmenter(clips: list[dict], cfg: SegmenterConfig, steps: int, seed: int, folder: Path, log,

@@ -134,14 +134,21 @@ class JointVideoDiT(nn.Module):
 
         return cls(cfg, WanTransformer3DModel.from_pretrained(path, subfolder=subfolder))
 
-    def forward(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, t_frames: torch.Tensor, text: torch.Tensor):
+    def forward(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, t_frames: torch.Tensor, text: torch.Tensor,
+                t_xyz: torch.Tensor | None = None):
         """z_*: (B, C, F, h, w) latents; t_frames: (B, F) noise levels in [0, 1000] per latent frame;
-        text: (B, L, text_dim). Returns the predicted velocities (v_rgb, v_xyz)."""
+        text: (B, L, text_dim); t_xyz: the XYZ half's own levels (B, F) where they differ (a generated
+        first XYZ frame beside a given first RGB one), else None. Returns the predicted velocities."""
         x = torch.cat([z_rgb, z_xyz], dim=-1)
         b, _, f, h, w = x.shape
         p_t, p_h, p_w = self.transformer.config.patch_size
         tokens_per_frame = (h // p_h) * (w // p_w)
-        timestep = t_frames.repeat_interleave(tokens_per_frame, dim=1)  # per-token levels (Diffusion Forcing)
+        if t_xyz is None:
+            timestep = t_frames.repeat_interleave(tokens_per_frame, dim=1)  # per-token levels (Diffusion Forcing)
+        else:  # tokens run row by row over the joint width: each row's first half RGB, second half XYZ
+            half = (w // p_w) // 2
+            rows = torch.cat([t_frames[..., None].expand(b, f, half), t_xyz[..., None].expand(b, f, half)], -1)
+            timestep = rows[:, :, None, :].expand(b, f, h // p_h, 2 * half).reshape(b, -1)
         out = self.transformer(x, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
         return out[..., : z_rgb.shape[-1]], out[..., z_rgb.shape[-1]:]
 
@@ -167,19 +174,41 @@ def _future_mse(v: torch.Tensor, target: torch.Tensor, is_hist: torch.Tensor) ->
 
 
 def flow_matching_loss(model: JointVideoDiT, z_rgb: torch.Tensor, z_xyz: torch.Tensor, text: torch.Tensor,
-                       gen: torch.Generator) -> torch.Tensor:
-    """Flow matching with a Diffusion-Forcing history/future split over latent frames."""
+                       gen: torch.Generator, xyz_first_generated: bool = False) -> torch.Tensor:
+    """Flow matching with a Diffusion-Forcing history/future split over latent frames. With
+    `xyz_first_generated`, the first XYZ frame is never history: noised at the future's level and in
+    the loss, so the model learns to generate it from the first RGB frame (the paper's input)."""
     b, _, f = z_rgb.shape[:3]
     z = torch.cat([z_rgb, z_xyz], dim=-1)
     tau, is_hist = diffusion_forcing_levels(b, f, model.cfg.p_clean_history, gen, model.cfg.p_single_history)
     # Drawn on the (CPU) generator, then moved: the same draws on every device.
     tau, is_hist = tau.to(z.device), is_hist.to(z.device)
     eps = torch.randn(z.shape, generator=gen).to(z.device)
+    w = z_rgb.shape[-1]
+    if xyz_first_generated:
+        return _generated_first_loss(model, z, eps, tau, is_hist, w, text)
     tt = tau[:, None, :, None, None]
     noisy = (1 - tt) * z + tt * eps
-    w = z_rgb.shape[-1]
     out = torch.cat(model(noisy[..., :w], noisy[..., w:], tau * 1000, text), dim=-1)
     return _prediction_loss(out, noisy, tau, z, eps, is_hist, model.cfg.prediction)
+
+
+def _generated_first_loss(model: JointVideoDiT, z, eps, tau, is_hist, w: int, text) -> torch.Tensor:
+    """flow_matching_loss with the XYZ half's frame 0 at the future's level (the last frame's: the
+    history is never every frame) and counted as future."""
+    tau_xyz, hist_xyz = tau.clone(), is_hist.clone()
+    tau_xyz[:, 0], hist_xyz[:, 0] = tau[:, -1], False
+    halves = [(z[..., :w], eps[..., :w], tau, is_hist), (z[..., w:], eps[..., w:], tau_xyz, hist_xyz)]
+    noisy = [(1 - t[:, None, :, None, None]) * zz + t[:, None, :, None, None] * e for zz, e, t, _ in halves]
+    outs = model(noisy[0], noisy[1], tau * 1000, text, t_xyz=tau_xyz * 1000)
+    total, count = 0.0, 0.0
+    for out, nz, (zz, e, t, hist) in zip(outs, noisy, halves):
+        pred, target = (out, zz) if model.cfg.prediction == "sample" else \
+            (velocity(out, nz, t, model.cfg.prediction), e - zz)
+        future = (~hist)[:, None, :, None, None].float()
+        total = total + (((pred - target) ** 2) * future).sum()
+        count = count + future.sum() * pred.shape[1] * pred.shape[3] * pred.shape[4]
+    return total / count
 
 
 def _prediction_loss(out, noisy, tau, z, eps, is_hist, prediction: str) -> torch.Tensor:
@@ -224,9 +253,52 @@ def add_lora(model: JointVideoDiT, rank: int = 128, alpha: int = 64, dropout: fl
 
 
 @torch.no_grad()
-def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch.Tensor, frames: int,
+def sample_joint(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch.Tensor | None, frames: int,
                  text: torch.Tensor, null_text: torch.Tensor, steps: int = 40, cfg_scale: float = 2.5,
                  flow_shift: float = 3.0, gen: torch.Generator | None = None):
+    """first_xyz None: the first XYZ frame is generated with the rest, from the first RGB frame alone
+    (sample_from_image); else both first frames are kept clean as history."""
+    if first_xyz is None:
+        return _sample_from_image(model, first_rgb, frames, text, null_text, steps, cfg_scale, flow_shift, gen)
+    return _sample_from_both(model, first_rgb, first_xyz, frames, text, null_text, steps, cfg_scale, flow_shift,
+                             gen)
+
+
+def _scheduler(steps: int, flow_shift: float):
+    from diffusers import UniPCMultistepScheduler
+
+    sched = UniPCMultistepScheduler(num_train_timesteps=1000, prediction_type="flow_prediction",
+                                    use_flow_sigmas=True, flow_shift=flow_shift)
+    sched.set_timesteps(steps)
+    return sched
+
+
+def _sample_from_image(model: JointVideoDiT, first_rgb, frames, text, null_text, steps, cfg_scale, flow_shift, gen):
+    b, c, _, h, w = first_rgb.shape
+    sched = _scheduler(steps, flow_shift)
+    x = torch.randn((b, c, frames, h, 2 * w), generator=gen).to(first_rgb.device)
+    x[:, :, :1, :, :w] = first_rgb
+    pred = model.cfg.prediction
+    guided = cfg_scale != 1.0  # at scale 1 the guided velocity is the text branch's: skip the null one
+    k = 2 if guided else 1  # the text and null branches in one batch
+    for t in sched.timesteps:
+        lv_xyz = torch.full((k * b, frames), float(t), device=x.device)
+        lv_rgb = lv_xyz.clone()
+        lv_rgb[:, 0] = 0.0  # the given RGB frame is clean; the first XYZ frame is generated
+        xx = torch.cat([x] * k)
+        o_rgb, o_xyz = model(xx[..., :w], xx[..., w:], lv_rgb, torch.cat([text, null_text][:k]), t_xyz=lv_xyz)
+        v = torch.cat([velocity(o_rgb, xx[..., :w], lv_rgb / 1000, pred),
+                       velocity(o_xyz, xx[..., w:], lv_xyz / 1000, pred)], dim=-1)
+        if guided:
+            v = v[b:] + cfg_scale * (v[:b] - v[b:])
+        x = sched.step(v, t, x).prev_sample
+        x[:, :, :1, :, :w] = first_rgb
+    return x[..., :w], x[..., w:]
+
+
+def _sample_from_both(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: torch.Tensor, frames: int,
+                      text: torch.Tensor, null_text: torch.Tensor, steps: int = 40, cfg_scale: float = 2.5,
+                      flow_shift: float = 3.0, gen: torch.Generator | None = None):
     """Roll out `frames` latent frames from the observed first one (kept clean as history), with
     diffusers' UniPC scheduler in flow-prediction mode and classifier-free guidance on the text
     (paper: 40 steps, CFG 2.5). first_*: (B, C, 1, h, w). Returns (z_rgb, z_xyz), (B, C, frames, h, w)."""

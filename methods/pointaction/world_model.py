@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from harness.core.geometry import XYZNorm, fit_4dnex
+from harness.core.identity import OMIT_AT_DEFAULT
 from methods.common.checkpoint import load_weights, save_checkpoint
 from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig, WanVAECodec
 from methods.common.low_precision import bf16_matmuls
@@ -33,14 +34,15 @@ from methods.pointaction.video_model import PRESETS as DIT_PRESETS
 from methods.pointaction.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
                                              make_backbone, rgb_flow_matching_loss, sample_joint)
 from methods.pointaction.world_geometry import (box_centre_filled, camera_rays, fixed_camera_origin, normalised,
-                                                rgb_to_unit, snap_to_background, static_background, still_colour_snap,
-                                                to_video)
+                                                onto_rays, rgb_to_unit, snap_to_background, static_background,
+                                                still_colour_snap, to_video)
 from methods.pointaction.xyz_codings import XYZ_CODINGS, XYZ_REFERENCES, make_coding
 
 # How the DiT's latents are normalised by the training set's statistics: per "channel", or each channel's
 # mean per latent frame and place (docs/pointaction.md §5.4).
 LATENT_STATS = ("channel", "position")
 LR_SCHEDULES = ("constant", "cosine")
+FIRST_XYZ = ("given", "generated")
 
 
 def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> dict:
@@ -97,6 +99,10 @@ class WorldModelConfig:
     # A diffusers-format Wan 2.1 / LVP folder: the DiT starts from its transformer (its sizes, not `model`'s),
     # the codec is its VAE, frozen; stage 1 runs only if rgb_steps > 0. "": all trained here (§8).
     pretrained: str = ""
+    # What a rollout is generated from: "given" (the first RGB frame and its true XYZ) or "generated" (the
+    # first RGB frame alone, as in the paper: the first XYZ frame is generated with the rest). Left out of
+    # part keys and budget fingerprints at "given", which stay what they were (FIRST_XYZ).
+    first_xyz: str = field(default="given", metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
@@ -129,6 +135,11 @@ class WorldModelConfig:
         if not 0 <= self.background_snap < 1:
             raise ValueError(f"world model background_snap {self.background_snap}: a fraction of the gap in [0, 1) "
                              "(0: off)")
+        if self.first_xyz not in FIRST_XYZ:
+            raise ValueError(f"world model first_xyz {self.first_xyz!r}: choose one of {list(FIRST_XYZ)}")
+        if self.first_xyz == "generated" and self.codec_reference:
+            raise ValueError("world model first_xyz 'generated' has no true first frame for the codec to decode "
+                             "beside the latents: set codec_reference false")
         if self.pretrained:
             check_pretrained_config(self)
 
@@ -174,6 +185,10 @@ class PointWorldModel:
         # where the demos' camera moved (or fit had no camera poses): then nothing is snapped.
         self.background: np.ndarray | None = None
         self.background_origin: np.ndarray | None = None
+
+    @property
+    def generates_first_xyz(self) -> bool:
+        return self.cfg.first_xyz == "generated"
 
     # What the coding fitted, read through the model.
     motion_scale = property(lambda self: self.coding.motion_scale)
@@ -238,9 +253,10 @@ class PointWorldModel:
     def decode(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, rgb0: np.ndarray, xyz0: np.ndarray,
                camera=None) -> tuple[np.ndarray, np.ndarray]:
         """Latents + the clip's true first frames (N, H, W, 3) -> (N, T, H, W, 3) uint8 RGB and world XYZ.
-        With the (fixed) `camera`, later frames' points are put onto their pixels' viewing rays."""
+        With the (fixed) `camera`, later frames' points are put onto their pixels' viewing rays. xyz0 None:
+        the first XYZ frame is the generated one (first_xyz "generated")."""
         first_rgb = to_video(rgb_to_unit(rgb0[:, None]))
-        first = box_centre_filled(np.asarray(xyz0, np.float32), self.xyz_norm)[:, None]
+        first = None if xyz0 is None else box_centre_filled(np.asarray(xyz0, np.float32), self.xyz_norm)[:, None]
         dev = self.device
         ref_rgb, ref_xyz = ((first_rgb[:, :, 0].to(dev), to_video(normalised(first, self.xyz_norm))[:, :, 0].to(dev))
                             if self.cfg.codec_reference else (None, None))
@@ -249,10 +265,13 @@ class PointWorldModel:
         rgb = self.coding.decode_rgb(rgb, first_rgb)  # frame 0 is the given one exactly, however coded
         rgb = ((rgb.permute(0, 2, 3, 4, 1).numpy() + 1) * 127.5).clip(0, 255).round().astype(np.uint8)
         z_xyz = z_xyz * self._stat("xyz_std", z_xyz) + self._stat("xyz_mean", z_xyz)
-        code = self.codec.decode(z_xyz, ref_xyz)[:, :, 1:].cpu()
-        code = code.permute(0, 2, 3, 4, 1).numpy()
+        code = self.codec.decode(z_xyz, ref_xyz).cpu().permute(0, 2, 3, 4, 1).numpy()
         shape = code.shape[2:4]
         origin, rays = camera_rays(camera, shape) if camera is not None else (None, None)
+        if first is None:  # frame 0 is coded as it is, in the 4DNeX box
+            first = self.xyz_norm.invert(code[:, :1]).astype(np.float32)
+            first = first if origin is None else onto_rays(first, origin, rays)
+        code = code[:, 1:]
         later = self.coding.decode_later(code, first, origin, rays, self.xyz_norm)
         if camera is not None and self._snaps(camera, shape):
             later = snap_to_background(later, first, origin, rays, self.background, self.cfg.background_snap)
@@ -314,10 +333,7 @@ class PointWorldModel:
         null = self.text.null(len(instructions)).to(dev)
 
         def batches():
-            while True:
-                idx = torch.randint(0, len(z_rgb), (min(cfg.batch, len(z_rgb)),), generator=gen).to(dev)
-                drop = (torch.rand(len(idx), generator=gen) < cfg.text_dropout)[:, None, None].to(dev)
-                yield idx, torch.where(drop, null[idx], text[idx])
+            return _batches(len(z_rgb), text, null, cfg, gen, dev)
 
         # Stage 1: RGB only, plain backbone.
         backbone = self.dit.transformer
@@ -337,11 +353,46 @@ class PointWorldModel:
         t2 = time.perf_counter()
         with bf16_matmuls(self.dit, enabled=low):  # entered after add_lora, so the adapters' layers too
             losses = _train(params, cfg.lr, cfg.joint_steps, batches(), cfg.lr_schedule,
-                            lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
+                            lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen,
+                                                                self.generates_first_xyz))
         out["joint_s"], out["joint_loss"] = time.perf_counter() - t2, _ends(losses)
         log(f"  stage 2 (joint RGB-XYZ, LoRA rank {cfg.lora_rank}): {cfg.joint_steps} steps, loss "
             f"{_fmt(losses)}, {out['joint_s']:.0f} s")
         self.dit.eval()
+        return out
+
+    def post_train(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], steps: int, seed: int = 0,
+                   log=print, cam2world: np.ndarray | None = None) -> dict:
+        """Post-training (the paper's 1,000 iterations on the benchmark's seen split): stage 2's objective,
+        from this pretrained model, on another training set for `steps`. What pretraining fitted stays (the
+        codec, the 4DNeX box, the latent statistics, the coding's scale), so the backbone sees latents as it
+        learned them; the static background, a property of the evaluated scenes' camera, is measured again."""
+        cfg, dev = self.cfg, self.device
+        if not self.lora:
+            raise ValueError("post_train continues stage 2's adapters: give it a model that `fit` trained")
+        gen = torch.Generator().manual_seed(seed + 1)  # draws apart from pretraining's (same first seed)
+        torch.manual_seed(seed + 1)
+        self.background = self.background_origin = None
+        if cam2world is not None:
+            try:
+                self.background_origin = fixed_camera_origin(cam2world).copy()
+                self.background = static_background(xyz, self.background_origin)
+            except ValueError:
+                pass  # several cameras: nothing to snap onto
+        z_rgb, z_xyz = self.encode(rgb, xyz)  # normalised as in pretraining
+        text = self.text.encode(list(instructions)).to(dev)
+        null = self.text.null(len(instructions)).to(dev)
+        params = list(self._adapters().values())
+        self.dit.train()
+        t0 = time.perf_counter()
+        with bf16_matmuls(self.dit, enabled=cfg.dit_train_dtype == "bfloat16"):
+            losses = _train(params, cfg.lr, steps, _batches(len(z_rgb), text, null, cfg, gen, dev), cfg.lr_schedule,
+                            lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen,
+                                                                self.generates_first_xyz))
+        self.dit.eval()
+        out = {"post_s": time.perf_counter() - t0, "post_loss": _ends(losses)}
+        log(f"  post-training (joint RGB-XYZ adapters) on {len(z_rgb)} clips: {steps} steps, loss {_fmt(losses)}, "
+            f"{out['post_s']:.0f} s")
         return out
 
     # -- inference -------------------------------------------------------------------------
@@ -351,13 +402,16 @@ class PointWorldModel:
         """First frame (H, W, 3) uint8 + world XYZ -> (frames, H, W, 3) uint8 RGB and world XYZ. `camera`
         (the observation's, fixed): generated points are put onto its pixels' viewing rays."""
         s = self.codec.temporal_factor
+        if self.generates_first_xyz:  # the paper's input: the image alone; xyz0 is not read
+            xyz0 = np.broadcast_to(np.asarray(self.xyz_norm.centre, np.float32), rgb0.shape)
         z_rgb, z_xyz = self.encode(rgb0[None, None], xyz0[None, None])
         gen = torch.Generator().manual_seed(seed)
         text = self.text.encode([instruction]).to(self.device)
-        lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, z_xyz, 1 + (frames - 1) // s, text,
-                                        self.text.null(1).to(self.device),
+        lat_rgb, lat_xyz = sample_joint(self.dit, z_rgb, None if self.generates_first_xyz else z_xyz,
+                                        1 + (frames - 1) // s, text, self.text.null(1).to(self.device),
                                         steps=self.cfg.sample_steps, cfg_scale=self.cfg.cfg_scale, gen=gen)
-        rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], xyz0[None], camera)
+        rgb, xyz = self.decode(lat_rgb, lat_xyz, rgb0[None], None if self.generates_first_xyz else xyz0[None],
+                               camera)
         return rgb[0], xyz[0]
 
     # -- checkpoints -----------------------------------------------------------------------
@@ -424,6 +478,15 @@ class PointWorldModel:
             bg = load_file(str(directory / "background.safetensors"))
             wm.background, wm.background_origin = bg["depth"], bg["origin"]
         return wm
+
+
+def _batches(n: int, text: torch.Tensor, null: torch.Tensor, cfg: WorldModelConfig, gen: torch.Generator,
+             dev: torch.device):
+    """Endless (clip indices, text tokens) batches; a clip's text is dropped (null) at cfg.text_dropout."""
+    while True:
+        idx = torch.randint(0, n, (min(cfg.batch, n),), generator=gen).to(dev)
+        drop = (torch.rand(len(idx), generator=gen) < cfg.text_dropout)[:, None, None].to(dev)
+        yield idx, torch.where(drop, null[idx], text[idx])
 
 
 def _train(params, lr: float, steps: int, batches, schedule: str, loss_fn) -> list[float]:

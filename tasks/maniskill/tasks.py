@@ -73,12 +73,15 @@ class PlaceCubeOnTable(ManiSkillTask):
     env_id = "PlaceCubeOnTable-v1"
     solution = "PickCube-v1"
     robot = "panda"
-    instruction = "pick up the red cube and place it on the green goal on the table"
+    # Only words the seen instructions use (PickCube's, Stack's "on", Lift's "table"): zero-shot is then
+    # a new composition, not a new vocabulary (docs/protocol.md, "What zero-shot can mean here").
+    instruction = "pick up the red cube and move it to the green goal on the table"
     horizon = 100
     expert = MP
     # 2: the goal is drawn in the camera image (ManiSkill hides it from sensors); 3: every reset
-    # rebuilds the scene; 4: ee_pose actions solved from the current scene's robot (ManiSkillTask.version)
-    version = 4
+    # rebuilds the scene; 4: ee_pose actions solved from the current scene's robot (ManiSkillTask.version);
+    # 5: the instruction in seen words only
+    version = 5
 
 
 class StackCubeSwap(ManiSkillTask):
@@ -92,4 +95,43 @@ class StackCubeSwap(ManiSkillTask):
     robot = "panda"
     instruction = "stack the green cube on the red cube"
     horizon = 150
+    expert = MP
+
+
+# -- Pretraining-corpus tasks (harness/corpus.py): ManiSkill scenes sim15 does not use, recorded as
+# RGB + XYZ video for the 4D backbone's pretraining only (the role of DROID and BridgeData V2). Never
+# evaluated: each declares no regime but `id`, and sim15's task groups leave them out.
+class PlaceSphere(ManiSkillTask):
+    name = "maniskill/PlaceSphere"
+    env_id = "PlaceSphere-v1"
+    robot = "panda"
+    instruction = "place the blue sphere into the bin"
+    horizon = 150
+    expert = MP
+
+
+class StackPyramid(ManiSkillTask):
+    name = "maniskill/StackPyramid"
+    env_id = "StackPyramid-v1"
+    robot = "panda"
+    instruction = "stack the three cubes into a pyramid"
+    horizon = 400
+    expert = MP
+
+
+class PegInsertionSide(ManiSkillTask):
+    name = "maniskill/PegInsertionSide"
+    env_id = "PegInsertionSide-v1"
+    robot = "panda"
+    instruction = "insert the peg into the hole in the box"
+    horizon = 400
+    expert = MP
+
+
+class PlugCharger(ManiSkillTask):
+    name = "maniskill/PlugCharger"
+    env_id = "PlugCharger-v1"
+    robot = "panda"
+    instruction = "plug the charger into the socket"
+    horizon = 400
     expert = MP

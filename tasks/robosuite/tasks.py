@@ -76,7 +76,7 @@ class PickPlaceMilk(_PickPlace):
 
 
 class PickPlaceBread(_PickPlace):
-    """Unseen: the bin scene with a new object."""
+    """Seen: the bin scene with the bread (the can's scene, another object)."""
 
     name = "robosuite/PickPlaceBread"
     object_type = "bread"
@@ -86,25 +86,27 @@ class PickPlaceBread(_PickPlace):
 
 
 class PickPlaceCanOtherBin(PickPlaceCan):
-    """Unseen: the can's scene, but into the bin diagonally across from its own (a new target)."""
+    """Unseen: the can's scene, but into the bread's bin (a new target). Its instruction composes two seen
+    ones ("put the can in its bin", "put the bread in its bin"): no word of it is new."""
 
     regimes = ("ood-task",)
 
     name = "robosuite/PickPlaceCanOtherBin"
-    instruction = "put the can in the bin diagonally across from its usual one"
+    instruction = "put the can in the bread bin"
+    # 3 (over the adapter's 2): into the bread's bin (was the diagonal one, "...across from its usual one")
+    version = 3
+    target_object = "bread"
 
-    def _other_bin(self) -> np.ndarray:
-        env = self.env
-        own = env.object_to_id[self.object_type]
-        return np.array(env.target_bin_placements[3 - own])  # bins are laid out 2 x 2: 0<->3, 1<->2
+    def _target_bin(self) -> int:
+        return self.env.object_to_id[self.target_object]
 
     def privileged_extra(self) -> dict:
-        return {"target_pos": self._other_bin()}
+        return {"target_pos": np.array(self.env.target_bin_placements[self._target_bin()])}
 
     def success(self) -> bool:
         env = self.env
         pos = env.sim.data.body_xpos[env.obj_body_id[self.object_type.capitalize()]]
-        return not env.not_in_bin(pos, 3 - env.object_to_id[self.object_type])
+        return not env.not_in_bin(pos, self._target_bin())
 
 
 class LiftBread(PickPlaceBread):
@@ -113,7 +115,8 @@ class LiftBread(PickPlaceBread):
     regimes = ("ood-task",)
 
     name = "robosuite/LiftBread"
-    instruction = "lift the bread up out of the bin"
+    instruction = "lift the bread up"  # seen words only (was "...out of the bin")
+    version = 3  # over the adapter's 2: the instruction
     expert_args = {"obj": "Bread", "lift_height": 0.14}
     horizon = 150
 
@@ -143,7 +146,9 @@ def with_robot(base: type, robosuite_robot: str, key: str) -> type:
 # Kinova3 (in the YAM role) as arms unseen in pretraining. Three tasks each, same scripted expert.
 # (The bin tasks are out of the Sawyer's comfortable reach in this scene: its expert fails them.)
 EMBODIMENT_ROBOTS = {"sawyer": "Sawyer", "xarm7": "XArm7", "kinova3": "Kinova3"}
-EMBODIMENT_TASKS = {"sawyer": (Lift, Stack, StackSwap), "xarm7": (Lift, Stack, PickPlaceBread),
+# PickPlaceMilk on the Sawyer: a pretraining-corpus task (harness/corpora/sim-pretrain.yaml), kept as video
+# whether or not its expert reaches the bin.
+EMBODIMENT_TASKS = {"sawyer": (Lift, Stack, StackSwap, PickPlaceMilk), "xarm7": (Lift, Stack, PickPlaceBread),
                     "kinova3": (Lift, Stack, PickPlaceBread)}
 for _key, _rs in EMBODIMENT_ROBOTS.items():
     for _base in EMBODIMENT_TASKS[_key]:
