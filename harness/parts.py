@@ -96,6 +96,7 @@ class FolderPartsCache(PartsCache):
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
+        self.used: list[str] = []  # the folders handed out, by name: a training unit's provenance
 
     def folder(self, kind: str, key: Mapping[str, Any]) -> Path:
         if not kind or "/" in kind:
@@ -103,4 +104,6 @@ class FolderPartsCache(PartsCache):
         return self.root / f"{kind}-{short_hash({'kind': kind, 'key': dict(key), 'cache': CACHE_VERSION}, 12)}"
 
     def get_or_build(self, kind: str, key: Mapping[str, Any], build: Callable[[Path], None]) -> Path:
-        return atomic_dir(self.folder(kind, key), build).resolve()
+        folder = atomic_dir(self.folder(kind, key), build).resolve()
+        self.used.append(folder.name)
+        return folder

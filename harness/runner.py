@@ -268,12 +268,23 @@ def _report_training(p: Plan, t: TrainUnit, seconds: float, err: str | None, sto
     """A training that raised is logged; its units stay pending (a rerun trains again)."""
     if err is None:
         log(f"trained {t.label} on {t.task} in {seconds:.0f} s -> {t.folder(p.run_dir)}")
+        _log_training(store, t.folder(p.run_dir))
         return True
     store.log_error({"train_id": t.train_id, "kind": "train", "method": t.method, "label": t.label,
                      "task": t.task, "error": err})
     summary.errors.append((f"train-{t.train_id}", err))
     log(f"training {t.label} on {t.task} raised; its units stay pending:\n{err}")
     return False
+
+
+def _log_training(store: RunStore, folder: Path) -> None:
+    """The run's record of a training unit (its trained.json without timings), once per unit."""
+    import json
+
+    meta = json.loads((folder / "trained.json").read_text())
+    keep = ("train_id", "method", "label", "task", "config", "train_seeds", "image_size", "trained_on", "demos_key",
+            "corpus", "parts")
+    store.log_training({k: meta[k] for k in keep if k in meta})
 
 
 def _train_in_turn(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,

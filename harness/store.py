@@ -5,6 +5,7 @@
       invocations.jsonl    one line per command that worked on the run (first run and resumes)
       episodes.jsonl       append-only, one fsynced JSON line per finished unit
       errors.jsonl         units that raised (not episodes: they stay pending and rerun)
+      trainings.jsonl      each training unit as it finished: what it fitted on and the parts it used
       artifacts/           checkpoints, recordings, pictures
 
 Resume: a unit whose id is already in episodes.jsonl is skipped. A line cut off by a kill (no
@@ -25,6 +26,7 @@ from harness.core.errors import StoreError
 MANIFEST = "manifest.json"
 EPISODES = "episodes.jsonl"
 ERRORS = "errors.jsonl"
+TRAININGS = "trainings.jsonl"
 INVOCATIONS = "invocations.jsonl"
 # The keys that say which run a folder holds: a resume must match them exactly.
 # unit_ids_hash changes when a method or task version changes the units: such a folder's records
@@ -174,6 +176,12 @@ class RunStore:
 
     def log_error(self, record: dict) -> None:
         with open(self.root / ERRORS, "a") as fh:
+            _fsync_write_line(fh, {**record, "time": time.time()})
+
+    def log_training(self, record: dict) -> None:
+        """A finished training unit's provenance (its trained.json less timings): the training set, the
+        corpus and the cached parts by name, so a committed run names them without its checkpoints."""
+        with open(self.root / TRAININGS, "a") as fh:
             _fsync_write_line(fh, {**record, "time": time.time()})
 
     def close(self) -> None:

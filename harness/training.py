@@ -191,8 +191,10 @@ def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], 
     cls = METHODS.get(unit.method)
     method = cls(cls.Config(**unit.config))
 
+    parts = parts_cache(cache_dir)
+
     def build(tmp: Path) -> None:
-        timings = method.fit(TrainRequest(task=unit.task, demos=demos, parts=parts_cache(cache_dir),
+        timings = method.fit(TrainRequest(task=unit.task, demos=demos, parts=parts,
                                           out=tmp, image_size=unit.image_size, seed=unit.train_seeds[0],
                                           log=log, pretrain=corpus)) or {}
         (tmp / "trained.json").write_text(json.dumps({
@@ -202,6 +204,7 @@ def train(unit: TrainUnit, run_dir: Path, cache_dir: Path, log: Callable[[str], 
             "trained_on": [t for t, _ in unit.tasks], "demos": str(demos.path), "demos_key": demos.key,
             "corpus": None if corpus is None else {"name": corpus.name, "key": corpus.key,
                                                    "sources": [s.label for s in corpus.spec.sources]},
+            "parts": list(dict.fromkeys(parts.used)),  # the cached parts it used, by name (key)
             "demos_s": round(t_demos, 2), "fit_s": round(time.perf_counter() - t0 - t_demos, 2),
             "timings": timings, "finished_at": round(time.time(), 3)}, indent=2, default=str))
 

@@ -200,6 +200,8 @@ def test_no_demo_or_frame_of_an_ood_task_reaches_the_fit(tmp_path):
         assert trained[0]["corpus"]["sources"] == ["maniskill/PlaceSphere"]
         # nothing of the unseen task was recorded for training either
         assert not any("PlaceCubeOnTable" in p.name for p in (tmp_path / "cache").rglob("*") if p.is_dir())
+        (logged,) = [json.loads(x) for x in (tmp_path / "run" / "trainings.jsonl").read_text().splitlines()]
+        assert logged["trained_on"] == ["maniskill/PushCube"] and logged["corpus"]["name"] == "tiny-corpus"
         manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
         (sets,) = manifest["training"]["sets"].values()
         assert sets["tasks"] == [["maniskill/PushCube", TASKS.get("maniskill/PushCube").version]]
@@ -244,8 +246,32 @@ def test_backbone_pretrained_once_per_corpus_and_config_is_found_by_a_second_sui
     parts = json.loads((folder / "components.json").read_text())["parts"]
     trained = json.loads((folder / "trained.json").read_text())
     assert Path(parts["world-pretrain"]).name in before  # the one backbone, from the cache
+    (logged,) = [json.loads(x) for x in (tmp_path / "second" / "trainings.jsonl").read_text().splitlines()]
+    assert Path(parts["world-pretrain"]).name in logged["parts"]  # named in the run's own record
     assert Path(parts["world"]).name != Path(parts["world-pretrain"]).name  # post-trained: its own
     records = [json.loads(x) for x in (tmp_path / "second" / "episodes.jsonl").read_text().splitlines()]
     unseen = [r for r in records if r["regime"] == "ood-task"]
     assert unseen and all(r["task"] not in trained["trained_on"] for r in unseen)
     assert all(r["policy_info"]["plans"] >= 1 for r in unseen)  # the world model generated for it
+
+
+def test_a_labs_lerobot_recordings_are_a_corpus_source(tmp_path):
+    """A LeRobot v3 folder with depth and cameras (here one `harness demos` wrote) pretrains like the
+    simulated sources: its clips come through the importer with XYZ; and one recorded from a task the
+    suite evaluates is refused at plan time, by the task its info.json names."""
+    from harness.corpus import RecordedCorpus
+    from tasks.demos import DemoConfig, record_demos
+
+    data = tmp_path / "lab"
+    record_demos(DemoConfig(task="robosuite/Lift", n=1, image_size=(32, 32)), TASKS.get("robosuite/Lift"), data,
+                 progress=lambda *a: None)
+    corpus = tmp_path / "lab.yaml"
+    corpus.write_text(yaml.safe_dump({"name": "lab", "version": 1, "clips": 4, "sources": [{"lerobot": "lab"}]}))
+    spec = load_corpus(corpus)
+    (clip,) = RecordedCorpus(spec, tmp_path / "cache", (32, 32)).clips(9, 2)
+    assert clip["rgb"].shape == (9, 32, 32, 3) and clip["xyz"].shape == (9, 32, 32, 3)
+    assert np.isfinite(clip["xyz"][clip["valid"]]).all() and clip["instruction"] == TASKS.get("robosuite/Lift").instruction
+    path = _suite(tmp_path, tasks=["robosuite/Lift", "maniskill/PlaceCubeOnTable"], train_on=["robosuite/Lift"],
+                  pretrain=str(corpus))
+    with pytest.raises(ConfigError, match=r"corpus lab .*holds \['robosuite/Lift'\]"):
+        _plan(path, tmp_path)

@@ -307,7 +307,7 @@ class PointWorldModel:
                 self.background_origin = fixed_camera_origin(cam2world).copy()
                 self.background = static_background(xyz, self.background_origin)
             except ValueError:
-                log("  the demos' camera moves: no static background to snap generated depths onto")
+                log("  the clips come from more than one camera: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
         rgb_u, xyz_u = rgb_u.to(dev), xyz_u.to(dev)
         if cfg.pretrained:
