@@ -223,8 +223,9 @@ def _record(outcome, store: RunStore, summary: RunSummary, progress: Progress, l
 
 
 def _training_groups(p: Plan, todo: list[EvalUnit]) -> list[list[TrainUnit]]:
-    """The (config, task)s that still have units to run and no complete checkpoint, by task. The parts
-    a task's units share (demos, one world model) are trained once, whichever unit asks first."""
+    """The (config, training set)s that still have units to run and no complete checkpoint, by training
+    set (a task, under per-task training). The parts a set's units share (demos, one world model) are
+    trained once, whichever unit asks first."""
     pending = {(u.config_hash, u.train_key) for u in todo}
     by_set: dict[str, list[TrainUnit]] = {}
     for t in p.trainings:
@@ -314,7 +315,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     training = {(t.config_hash, t.train_key) for g in groups for t in g}
     queue = TrainingQueue(round_robin(groups))
     n_train = min(opts.workers, len(queue.jobs))
-    log(f"training {len(training)} units of {len(groups)} tasks on {n_train} worker "
+    log(f"training {len(training)} units of {len(groups)} training sets on {n_train} worker "
         f"processes; each unit's episodes are evaluated as soon as it has trained")
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(n_train, mp_context=ctx, initializer=die_with_parent) as tpool, \
