@@ -289,6 +289,19 @@ class PointWorldModel:
         return bool(np.abs(centre - self.background_origin).max() < 0.01)
 
     # -- training --------------------------------------------------------------------------
+    def _measure_background(self, xyz: np.ndarray, cam2world: np.ndarray | None) -> bool:
+        """The clips' static background from their one fixed camera (None without camera poses); False
+        where the clips come from more than one camera (then there is none)."""
+        self.background = self.background_origin = None
+        if cam2world is None:
+            return True
+        try:
+            self.background_origin = fixed_camera_origin(cam2world).copy()
+        except ValueError:
+            return False
+        self.background = static_background(xyz, self.background_origin)
+        return True
+
     def fit(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], seed: int = 0, log=print,
             cam2world: np.ndarray | None = None) -> dict:
         """rgb, xyz: (N, T, H, W, 3) demo clips; instructions: one per clip; cam2world (N, 4, 4): each clip's
@@ -301,13 +314,8 @@ class PointWorldModel:
         self.xyz_norm = fit_4dnex(xyz)
         t0 = time.perf_counter()
         self.coding.fit(xyz, cam2world, self.xyz_norm)  # what the coding measures against (xyz_codings.py)
-        self.background = self.background_origin = None
-        if cam2world is not None:
-            try:
-                self.background_origin = fixed_camera_origin(cam2world).copy()
-                self.background = static_background(xyz, self.background_origin)
-            except ValueError:
-                log("  the clips come from more than one camera: no static background to snap generated depths onto")
+        if not self._measure_background(xyz, cam2world):
+            log("  the clips come from more than one camera: no static background to snap generated depths onto")
         rgb_u, xyz_u = self._coded(rgb, xyz)
         rgb_u, xyz_u = rgb_u.to(dev), xyz_u.to(dev)
         if cfg.pretrained:
@@ -372,13 +380,7 @@ class PointWorldModel:
             raise ValueError("post_train continues stage 2's adapters: give it a model that `fit` trained")
         gen = torch.Generator().manual_seed(seed + 1)  # draws apart from pretraining's (same first seed)
         torch.manual_seed(seed + 1)
-        self.background = self.background_origin = None
-        if cam2world is not None:
-            try:
-                self.background_origin = fixed_camera_origin(cam2world).copy()
-                self.background = static_background(xyz, self.background_origin)
-            except ValueError:
-                pass  # several cameras: nothing to snap onto
+        self._measure_background(xyz, cam2world)  # several cameras: nothing to snap onto
         z_rgb, z_xyz = self.encode(rgb, xyz)  # normalised as in pretraining
         text = self.text.encode(list(instructions)).to(dev)
         null = self.text.null(len(instructions)).to(dev)
