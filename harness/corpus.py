@@ -37,7 +37,6 @@ from harness.core.geometry import depth_to_xyz
 from harness.core.identity import short_hash
 from harness.parts import CACHE_VERSION
 
-CORPUS_DIR = Path(__file__).parent / "corpora"
 TOP_KEYS = {"name", "version", "description", "clips", "seed_start", "sources"}
 SOURCE_KEYS = {"task", "lerobot", "clips"}
 

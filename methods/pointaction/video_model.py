@@ -302,11 +302,7 @@ def _sample_from_both(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: 
     """Roll out `frames` latent frames from the observed first one (kept clean as history), with
     diffusers' UniPC scheduler in flow-prediction mode and classifier-free guidance on the text
     (paper: 40 steps, CFG 2.5). first_*: (B, C, 1, h, w). Returns (z_rgb, z_xyz), (B, C, frames, h, w)."""
-    from diffusers import UniPCMultistepScheduler
-
-    sched = UniPCMultistepScheduler(num_train_timesteps=1000, prediction_type="flow_prediction",
-                                    use_flow_sigmas=True, flow_shift=flow_shift)
-    sched.set_timesteps(steps)
+    sched = _scheduler(steps, flow_shift)
     b, c, _, h, w = first_rgb.shape
     first = torch.cat([first_rgb, first_xyz], dim=-1)
     x = torch.randn((b, c, frames, h, 2 * w), generator=gen).to(first.device)
