@@ -1,12 +1,16 @@
-"""How good are PointAction's predicted pointmaps? Chamfer-L1 and AbsRel of the generated XYZ against
-the ground-truth pointmaps of held-out expert episodes (test seeds, never trained on), next to the
-persistence baseline that predicts the first frame's pointmap for every future frame.
+"""How good are PointAction's predicted rollouts? Chamfer-L1, AbsRel and delta accuracy of the generated
+XYZ and PSNR / SSIM of the generated RGB against the ground truth of held-out expert episodes (test
+seeds, never trained on), next to the persistence baseline that predicts the first frame (pointmap and
+image) for every future frame. Scored by `harness.metrics4d.score_rollout`, under the results tables'
+metric names (psnr, ssim, absrel, delta1, delta2, delta3, chamfer_l1; conventions in
+`harness.metrics4d.CONVENTIONS`).
 
     python benchmarks/eval_4d.py --run results/runs/ablation-small-XXXX --task robosuite/Lift \
         --seeds 100000 10 --out results/4d/ablation-small-lift.json
 
-Scored over the 48 generated frames (frame 0 is the given observation), on every valid pixel and
-on the robot's pixels alone (the ground-truth robot mask), with 2048 points per frame for Chamfer.
+Scored over the 48 generated frames (frame 0 is the given observation), on every valid pixel (`all`)
+and, for Chamfer-L1 and AbsRel, on the robot's pixels alone (`robot`, the ground-truth robot mask),
+with 2048 points per frame for Chamfer; depth is metric (no alignment).
 The summary also gives each prediction's mean Chamfer-L1 over frames 1-16, 17-32 and 33-48 (where
 in the clip it gains or loses on persistence). `--codec-round-trip` also scores the truth passed
 through the world model's codec and back, the best its generator could do.
@@ -40,7 +44,7 @@ def world_model_of(run_dir: Path, task: str) -> tuple[Path, tuple[int, int]]:
 
 def main(argv=None) -> int:
     from harness.catalog import TASKS
-    from harness.metrics4d import frame_metrics, persistence_baseline, rollout_metrics, summarise_frames
+    from harness.metrics4d import persistence_baseline, score_frames, summarise_scores
     from methods.pointaction.world_model import PointWorldModel
     from tasks.base import TaskOptions
     from tasks.chunks import expert_chunk
@@ -66,23 +70,26 @@ def main(argv=None) -> int:
     for seed in range(a.seeds[0], a.seeds[0] + a.seeds[1]):
         gt = expert_chunk(task, seed)
         t = time.perf_counter()
-        _, xyz = wm.generate(gt["rgb"][0], gt["xyz"][0], cls.instruction, len(gt["xyz"]), seed, camera=gt["camera"])
+        rgb, xyz = wm.generate(gt["rgb"][0], gt["xyz"][0], cls.instruction, len(gt["xyz"]), seed, camera=gt["camera"])
         gen_s = time.perf_counter() - t
         w2c = gt["camera"].world2cam
         row = {"seed": seed, "gen_s": round(gen_s, 3)}
-        preds = [("model", xyz), ("persistence", persistence_baseline(gt["xyz"]))]
+        still_rgb = np.repeat(gt["rgb"][:1], len(gt["rgb"]), axis=0)
+        preds = [("model", rgb, xyz), ("persistence", still_rgb, persistence_baseline(gt["xyz"]))]
         if a.codec_round_trip:
             z_rgb, z_xyz = wm.encode(gt["rgb"][None], gt["xyz"][None])
-            preds.append(("codec", wm.decode(z_rgb, z_xyz, gt["rgb"][:1], gt["xyz"][:1], camera=gt["camera"])[1][0]))
-        for name, pred in preds:
-            # Every valid pixel's frames are kept for where in the clip the error is (frame t, t = 1 ... 48).
-            per = frame_metrics(pred, gt["xyz"], w2c, gt["valid"], seed=seed)
-            curves.setdefault(name, []).append([f.chamfer_l1 for f in per])
-            for region, m in (("all", summarise_frames(per)),
-                              ("robot", rollout_metrics(pred, gt["xyz"], w2c, gt["valid"], mask=gt["robot_mask"],
-                                                        seed=seed))):
-                row[f"{name}/{region}/chamfer_l1"] = m["chamfer_l1"]
-                row[f"{name}/{region}/abs_rel"] = m["abs_rel"]
+            c_rgb, c_xyz = wm.decode(z_rgb, z_xyz, gt["rgb"][:1], gt["xyz"][:1], camera=gt["camera"])
+            preds.append(("codec", c_rgb[0], c_xyz[0]))
+        for name, p_rgb, p_xyz in preds:
+            # Scored once per frame: the frames are kept for where in the clip the error is (t = 1 ... 48).
+            per = score_frames(p_rgb, gt["rgb"], p_xyz, gt["xyz"], w2c, gt["valid"], robot_mask=gt["robot_mask"],
+                               seed=seed)
+            curves.setdefault(name, []).append([f["chamfer_l1"] for f in per])
+            m = summarise_scores(per)
+            for k in ("psnr", "ssim", "absrel", "delta1", "delta2", "delta3", "chamfer_l1"):
+                row[f"{name}/all/{k}"] = m[k]
+            row[f"{name}/robot/chamfer_l1"] = m["chamfer_l1_robot"]
+            row[f"{name}/robot/absrel"] = m["absrel_robot"]
         rows.append(row)
         print(json.dumps(row), file=sys.stderr)
     task.close()
@@ -90,7 +97,7 @@ def main(argv=None) -> int:
     summary = {"task": a.task, "run": str(a.run), "world_model": str(wm_dir), "seeds": a.seeds,
                "frames": 49, "image_size": list(size), "mean": {k: float(np.nanmean([r[k] for r in rows])) for k in keys},
                "gen_s_mean": float(np.mean([r["gen_s"] for r in rows])),
-               "chamfer_l1_by_frames": {name: {f"{a + 1}-{b}": float(np.mean([c[a:b] for c in cs]))
+               "chamfer_l1_by_frames": {name: {f"{a + 1}-{b}": float(np.nanmean([c[a:b] for c in cs]))
                                                for a, b in FRAME_SPANS} for name, cs in curves.items()},
                "episodes": rows,
                "note": "world model: " + PointWorldModel.name}

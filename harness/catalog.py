@@ -30,6 +30,12 @@ METHODS.register("vpp", "methods.vpp.method:VPPMethod")  # stand-in: VPP's decou
 METHODS.register("cosmos-policy", "methods.cosmos_policy.method:CosmosPolicyMethod")  # stand-in: Cosmos Policy's
 METHODS.register("openpi-remote", "methods.remote.openpi:OpenpiRemoteMethod")  # a running openpi server
 METHODS.register("groot-remote", "methods.remote.groot:GrootRemoteMethod")  # a running GR00T server
+# The 4D-generation baselines (methods/gen4d/; the gen4d suite): world models, each a stand-in but persistence.
+METHODS.register("persistence", "methods.gen4d.persistence:PersistenceMethod")  # the floor: frame 0 repeated
+METHODS.register("rgb-video", "methods.gen4d.rgb_video:RGBVideoMethod")  # stand-in: LVP / Wan 2.1's role
+METHODS.register("cascade-depth", "methods.gen4d.cascade:CascadeDepthMethod")  # stand-in: post-hoc depth cascades
+METHODS.register("generic-4d", "methods.gen4d.generic:Generic4DMethod")  # stand-in: 4DNeX's role
+METHODS.register("rgbd-joint", "methods.gen4d.rgbd:RGBDJointMethod")  # stand-in: TesserAct's RGB-D(N) role
 
 # sim15: the paper's protocol (10 seen tasks, 5 unseen ones) on the simulators that run here.
 SIM15_SEEN = ["maniskill/PickCube", "maniskill/StackCube", "maniskill/PushCube", "maniskill/PullCube",

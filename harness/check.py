@@ -65,6 +65,19 @@ METRIC_CHECKS = {
     "action_error": MetricSpec(higher_is_better=False, tolerance=0.02,
                                floors=(("action_error_hold", "holding still"),
                                        ("action_error_blind", "the mean demo played blind"))),
+    # metres: the replay regime's route error (harness/episode_metrics.path_error), as action_error.
+    "path_error": MetricSpec(higher_is_better=False, tolerance=0.02,
+                             floors=(("path_error_hold", "holding still"),
+                                     ("path_error_blind", "the mean demo played blind"))),
+    # The gen4d suite's scores of a generated rollout against the recording (harness/metrics4d.py); floor:
+    # the same for a blank rollout (mid-grey frames, every point at the scene's centre: harness/gen4d.py),
+    # what a collapsed world model scores. Tolerances: twice the largest spread of a ci cell's mean over
+    # three training seeds (0, 1000, 2000; results/reference/ci/NOTES.md), as for action_error.
+    "psnr": MetricSpec(higher_is_better=True, tolerance=3.7, floors=(("psnr_blank", "a blank rollout"),)),
+    "ssim": MetricSpec(higher_is_better=True, tolerance=0.19, floors=(("ssim_blank", "a blank rollout"),)),
+    "absrel": MetricSpec(higher_is_better=False, tolerance=1.25, floors=(("absrel_blank", "a blank rollout"),)),
+    "chamfer_l1": MetricSpec(higher_is_better=False, tolerance=0.25,
+                             floors=(("chamfer_l1_blank", "a blank rollout"),)),
 }
 FLOORS = {f for s in METRIC_CHECKS.values() for f, _ in s.floors}  # properties of task and seeds: not checked
 

@@ -11,17 +11,17 @@ from harness.core.errors import HarnessError
 
 def _cmd_run(args) -> int:
     from harness.runner import RunOptions, run
-    from harness.show import cell_table, format_table
+    from harness.show import format_runs
 
     opts = RunOptions(suite=args.suite, profile=args.profile, executor=args.executor, workers=args.workers,
                       out=Path(args.out) if args.out else None, results_dir=Path(args.results_dir),
                       argv=tuple(sys.argv), quiet=args.quiet, skip_unavailable=args.skip_unavailable,
-                      cache_dir=Path(args.cache_dir), extend=args.extend)
+                      cache_dir=Path(args.cache_dir), extend=args.extend, record=args.record, i3d=args.i3d)
     summary = run(opts)
     print(f"run folder: {summary.run_dir}")
     print(f"units: {summary.total} ({summary.skipped} found already logged, {summary.ran} run now) "
           f"in {summary.wall_s:.1f} s")
-    print(format_table(cell_table([summary.run_dir])))
+    print(format_runs([summary.run_dir]))
     if summary.errors:
         print(f"{len(summary.errors)} unit(s) raised and stay pending (see {summary.run_dir}/errors.jsonl); "
               "run the same command again to retry them", file=sys.stderr)
@@ -67,11 +67,23 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from harness.show import cell_table, format_table
+    from harness.show import format_runs
 
     dirs = [_run_dir(r, args.results_dir) for r in args.runs]
-    print(format_table(cell_table(dirs)))
+    print(format_runs(dirs))
     return 0
+
+
+def _cmd_ingest_trials(args) -> int:
+    from harness.trials import ingest_command
+
+    return ingest_command(Path(args.csv), Path(args.out))
+
+
+def _cmd_view(args) -> int:
+    from harness.recording import view_command
+
+    return view_command(_run_dir(args.run, args.results_dir), args.episode, spawn=not args.no_viewer)
 
 
 def _run_dir(name: str, results_dir: str) -> Path:
@@ -223,12 +235,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--extend", action="store_true",
                    help="grow the --out run with the units an edited suite file adds (e.g. new methods), "
                         "keeping every episode it logged; refused if a logged unit is not in the new plan")
+    r.add_argument("--record", action="store_true",
+                   help="write a rerun recording (.rrd) of each unit run to RUN/artifacts/recordings/ "
+                        "(first frame, predicted RGB + XYZ rollout, robot mask, chunk, executed path); "
+                        "open one with `harness view RUN [UNIT]`")
+    r.add_argument("--i3d", help="the standard TorchScript I3D (i3d_torchscript.pt) for FVD in world-model suites "
+                                 "(default: $HARNESS_I3D); without one FVD is missing, never another network's")
     r.set_defaults(fn=_cmd_run)
 
     ls = sub.add_parser("list", help="list registered methods, tasks, suites or corpora")
     ls.add_argument("what", choices=["methods", "tasks", "suites", "corpora"])
     ls.set_defaults(fn=_cmd_list)
 
+    g = sub.add_parser("ingest-trials", help="log real-robot trials from an operator's CSV into a run folder "
+                                             "(columns arm, task, method, trial, success; see docs/real-replay.md)")
+    g.add_argument("csv", help="the trial log: one row per trial")
+    g.add_argument("--out", required=True, help="the run folder (created, or extended with the CSV's new rows)")
+    g.set_defaults(fn=_cmd_ingest_trials)
+    v = sub.add_parser("view", help="open a unit's rerun recording (made by `harness run --record`)")
+    v.add_argument("run", help="a run folder or run id under --results-dir")
+    v.add_argument("episode", nargs="?", help="a unit id or its unique prefix (default: the first recorded)")
+    v.add_argument("--results-dir", default="results/runs")
+    v.add_argument("--no-viewer", action="store_true", help="print the recording's path instead of opening it")
+    v.set_defaults(fn=_cmd_view)
     s = sub.add_parser("show", help="per-cell success table with Wilson 95%% intervals")
     s.add_argument("runs", nargs="+", help="run folders or run ids under --results-dir")
     s.add_argument("--results-dir", default="results/runs")

@@ -8,8 +8,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from harness.catalog import METHODS, TASKS
-from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, Episode, Policy, PrivilegedAccess
+from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, WORLD_MODEL, Episode, Policy, PrivilegedAccess
 from harness.core.errors import RemotePolicyError
 from harness.episode_metrics import BLIND_SEEDS, action_error, blind_rows
 from harness.units import EvalUnit
@@ -23,6 +25,8 @@ class WorkerState:
     methods: dict[tuple, object] = field(default_factory=dict)
     expert_chunks: dict[tuple, object] = field(default_factory=dict)
     blind: dict[tuple, object] = field(default_factory=dict)
+    recordings: dict[tuple, dict] = field(default_factory=dict)  # gen4d: the last recorded episode's truth
+    i3d: tuple = (None, None)  # gen4d with FVD: (path, the loaded TorchScript I3D)
 
     def task(self, name: str, regime: str, render: bool, image_size: tuple[int, int], role: str = "episode") -> Task:
         """The worker's simulator for (task, regime, render, size); `role` "shadow" is a second copy for
@@ -95,13 +99,31 @@ class EpisodeAccess(PrivilegedAccess):
 
 
 def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
+    if unit.capability == WORLD_MODEL:
+        from harness.gen4d import run_world_model_unit
+
+        return run_world_model_unit(unit, state)
+    if unit.replay_source is not None:
+        from harness.replay import run_replay_unit
+
+        return run_replay_unit(unit, state)
     t0 = time.perf_counter()
     method = state.method(unit)
-    task = state.task(unit.task, unit.regime, type(method).needs_images, unit.image_size)
+    # A recording shows the camera even for a method that does not look (rendering changes no outcome).
+    task = state.task(unit.task, unit.regime, type(method).needs_images or bool(unit.record_dir), unit.image_size)
     spec = task.spec
     episode = Episode(unit.seed, EpisodeAccess(state, task, unit) if method.uses_privileged() else None)
+    executed = []  # the end effector's path, for a recording
     try:
-        roll = Rollout(task, lambda: method.policy(spec, episode), unit.seed).run()
+        roll = Rollout(task, lambda: method.policy(spec, episode), unit.seed, observe_every_step=bool(unit.record_dir))
+        if unit.record_dir:
+            from tasks.control import ee_converter
+
+            conv = ee_converter(task)
+            for step in roll:
+                executed.append(conv.position(step.result.obs))
+        else:
+            roll.run()
     except RemotePolicyError as e:
         # A remote server down, slow or answering garbage: the episode failed, for that reason (the
         # client already retried as its config says); the run goes on with the other units.
@@ -114,6 +136,9 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
 
         start = ee_converter(task).position(roll.first_obs)
         metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit), state.blind_rows(unit)))
+    if unit.record_dir:
+        record_episode(unit, roll.first_obs, roll.policy.recording(), roll.first_chunk, np.asarray(executed), None,
+                       roll.success)
     return {
         **_identity(unit), "success": roll.success, "steps": roll.steps, "chunks": roll.chunks,
         "horizon": spec.horizon, "failure": None if roll.success else "timeout",
@@ -121,6 +146,18 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
         "wall_s": round(time.perf_counter() - t0, 4),
         "timings": {k: round(v, 4) for k, v in roll.timings.items()},
     }
+
+
+def record_episode(unit: EvalUnit, first_obs, predicted, chunk, executed, truth: dict | None,
+                   success: bool | None) -> None:
+    """Write the unit's rerun recording (`harness run --record`; `harness view RUN UNIT` opens it)."""
+    from harness.recording import EpisodeRecording, write_recording
+
+    rec = EpisodeRecording.from_episode(
+        unit.unit_id, label=unit.label, task=unit.task, seed=unit.seed, first_obs=first_obs, rollout=predicted,
+        chunk=chunk, executed_ee=executed if executed is not None and len(executed) else None, truth=truth,
+        success=success)
+    write_recording(Path(unit.record_dir) / f"{unit.unit_id}.rrd", rec)
 
 
 def _identity(unit: EvalUnit) -> dict:

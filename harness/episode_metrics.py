@@ -13,7 +13,12 @@ even where success cannot (a trained method at CI size that rarely succeeds).
                        its input learns). `harness check` detects a collapse only when the reference
                        is better than both floors by more than the tolerance
 
-All three are absent for a policy whose first chunk is in the task's native control.
+    path_error         metres: the symmetric mean nearest-point distance between the chunk's ee positions
+                       and the reference chunk's (the route, whatever the timing), with the same two
+                       floors (path_error_hold, path_error_blind); the replay regime's second number
+                       (harness/replay.py)
+
+All are absent for a policy whose first chunk is in the task's native control.
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ import numpy as np
 from harness.core.api import EE_CONTROL
 
 EPISODE_METRICS = {"action_error": ("action_error", "action_error_hold", "action_error_blind")}  # name -> keys
+# Logged by replay units (harness/replay.py) whatever the suite's `metrics:` say.
+REPLAY_METRICS = ("action_error", "path_error")
 BLIND_SEEDS = 20  # the blind floor's seeds for a method trained on no demos: the suite's first training seeds
 
 
@@ -52,3 +59,21 @@ def action_error(first_chunk, start_position: np.ndarray, expert_rows: np.ndarra
     hold = np.repeat(np.asarray(start_position, np.float64)[None], len(rows), 0)
     return {"action_error": _error(rows, ref), "action_error_hold": _error(hold, ref),
             "action_error_blind": _error(_held(blind, len(rows)), ref)}
+
+
+def _path_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric mean nearest-point distance between two point sequences (N, 3) and (M, 3)."""
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    return round(float((d.min(1).mean() + d.min(0).mean()) / 2), 6)
+
+
+def path_error(first_chunk, start_position: np.ndarray, reference_rows: np.ndarray, blind: np.ndarray) -> dict:
+    """As `action_error`, for the route: the chunk's ee positions against the reference chunk's (each as
+    long as the policy's chunk, the reference held at its last target), ignoring timing."""
+    if first_chunk is None or first_chunk.control != EE_CONTROL:
+        return {}
+    rows = np.asarray(first_chunk.actions, np.float64)[:, :3]
+    ref = _held(reference_rows, len(rows))
+    hold = np.asarray(start_position, np.float64)[None]
+    return {"path_error": _path_distance(rows, ref), "path_error_hold": _path_distance(hold, ref),
+            "path_error_blind": _path_distance(_held(blind, len(rows)), ref)}

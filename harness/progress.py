@@ -12,15 +12,18 @@ class Progress:
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
         self.min_interval = min_interval
-        self.done = self.success = self.errors = 0
+        self.done = self.success = self.errors = self.scored = 0
         self.t0 = time.monotonic()
         self._last = 0.0
 
-    def update(self, success: bool | None) -> None:
-        if success is None:
+    def update(self, success: bool | None, error: bool = False) -> None:
+        """One unit finished: an episode (success True/False), a world-model unit (None: no success), or
+        a unit that raised (error)."""
+        if error:
             self.errors += 1
         else:
             self.done += 1
+            self.scored += success is not None
             self.success += bool(success)
         now = time.monotonic()
         if self.tty or now - self._last >= self.min_interval or self.done + self.errors == self.total:
@@ -31,7 +34,7 @@ class Progress:
         now = time.monotonic() if now is None else now
         finished = self.done + self.errors
         elapsed = now - self.t0
-        rate = f"{self.success}/{self.done} ({100 * self.success / self.done:.0f}%)" if self.done else "-"
+        rate = f"{self.success}/{self.scored} ({100 * self.success / self.scored:.0f}%)" if self.scored else "-"
         eta = elapsed / finished * (self.total - finished) if finished else float("nan")
         eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if eta == eta else "--:--:--"
         err = f" | {self.errors} errors" if self.errors else ""

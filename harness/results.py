@@ -21,7 +21,7 @@ RUNS_DIR = Path("results/runs")
 CELLS = "cells.jsonl"
 CELL_COLUMNS = {"source": str, "method": str, "metric": str, "value": object, "aggregate": bool}
 OPTIONAL = ("variant", "task", "regime", "n", "successes", "ref", "label", "note", "run_id", "suite",
-            "suite_version", "profile", "ci_low", "ci_high", "mean_steps")
+            "suite_version", "profile", "ci_low", "ci_high", "mean_steps", "std")
 KEY = ("method", "variant", "task", "regime", "metric")
 
 
@@ -82,19 +82,40 @@ def cells_from_runs(run_dirs: list[Path]):
             df[k] = None
     for key, g in df.groupby(keys, dropna=False, sort=False):
         base = dict(zip(keys, [None if (isinstance(x, float) and math.isnan(x)) else x for x in key]))
-        n, k = len(g), int(g["success"].sum())
-        lo, hi = wilson_interval(k, n)
-        rows.append({**base, "source": "run", "metric": "success_rate", "value": k / n, "n": n,
-                     "successes": k, "aggregate": False, "ci_low": lo, "ci_high": hi,
-                     "mean_steps": float(g["steps"].mean())})
+        scored = g["success"].notna()  # null in world-model records: a generation has no success
+        if scored.any():
+            n, k = int(scored.sum()), int(g.loc[scored, "success"].astype(bool).sum())
+            lo, hi = wilson_interval(k, n)
+            rows.append({**base, "source": "run", "metric": "success_rate", "value": k / n, "n": n,
+                         "successes": k, "aggregate": False, "ci_low": lo, "ci_high": hi,
+                         "mean_steps": float(g["steps"].mean())})
         for col in [c for c in g.columns if c.startswith("metrics.")]:
             vals = g[col].dropna()
             if len(vals):
                 rows.append({**base, "source": "run", "metric": col[len("metrics."):],
                              "value": float(vals.mean()), "n": int(len(vals)), "successes": None,
-                             "aggregate": False})
+                             "aggregate": False, "std": float(vals.std(ddof=1)) if len(vals) > 1 else None})
+    rows += _fvd_rows(run_dirs)
     return pd.DataFrame(rows, columns=list(dict.fromkeys(
         ["source", *KEY, "value", "n", "successes", "aggregate", *OPTIONAL])))
+
+
+def _fvd_rows(run_dirs: list[Path]) -> list[dict]:
+    """FVD cells of world-model runs that saved I3D features (a distance between sets of videos, so per
+    cell, not per episode: harness/gen4d.fvd_cells)."""
+    from harness.gen4d import fvd_cells
+
+    rows = []
+    for d in run_dirs:
+        recs = read_jsonl(Path(d) / EPISODES)
+        if not any(r.get("i3d") for r in recs):
+            continue
+        first = recs[0]
+        for cell in fvd_cells(Path(d), recs):
+            rows.append({"run_id": Path(d).name, "suite": first.get("suite"), "suite_version": first.get("suite_version"),
+                         "profile": first.get("profile"), "source": "run", "successes": None, "aggregate": False,
+                         **cell})
+    return rows
 
 
 def latest_runs(results_dir: Path = RUNS_DIR) -> list[Path]:

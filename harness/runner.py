@@ -23,7 +23,7 @@ from harness.progress import Progress
 from harness.store import RunStore
 from harness.suite import ResolvedSuite, load_suite, resolve
 from harness.training import TrainUnit, is_trained, train_group, train_units
-from harness.units import EvalUnit, build_config, expand
+from harness.units import EvalUnit, build_config, expand, task_regimes
 
 DEFAULT_RESULTS = Path("results/runs")
 
@@ -41,6 +41,8 @@ class RunOptions:
     cache_dir: Path = Path("results/cache")  # demos and trained parts, content-addressed (harness/training.py)
     skip_unavailable: bool = False  # drop tasks this machine cannot run (say which) instead of refusing
     extend: bool = False  # grow an existing run folder with an edited suite file's new units (RunStore.open)
+    record: bool = False  # write a rerun recording of each unit run (harness/recording.py; `harness view`)
+    i3d: str | None = None  # the standard TorchScript I3D, for FVD (else $HARNESS_I3D; neither: FVD missing)
 
 
 @dataclass
@@ -123,12 +125,16 @@ def plan(opts: RunOptions) -> Plan:
             problems.append(f"method {entry.method!r} (label {entry.label!r}): {why}")
     # Each task runs the suite's regimes it supports (seen tasks: id / ood-env; unseen: ood-task).
     for tname, tcls in tasks.items():
-        if not set(resolved.regimes) & set(tcls.regimes):
+        if not set(resolved.regimes) & set(task_regimes(tcls)):
             problems.append(f"task {tname!r} supports none of the suite's regimes {list(resolved.regimes)} "
-                            f"(it supports {list(tcls.regimes)})")
+                            f"(it supports {list(task_regimes(tcls))})")
     for regime in resolved.regimes:
-        if not any(regime in t.regimes for t in tasks.values()):
+        if not any(regime in task_regimes(t) for t in tasks.values()):
             problems.append(f"no task of the suite supports regime {regime!r}")
+    for tname in resolved.replay_data:
+        if tname not in tasks:
+            problems.append(f"replay_data names task {tname!r}, which the suite (profile {resolved.profile!r}) "
+                            f"does not evaluate; its tasks: {list(tasks)}")
     if problems:
         raise IncompatibleError(f"suite {spec.name!r} (profile {resolved.profile!r}) cannot run:\n  - "
                                 + "\n  - ".join(problems))
@@ -136,7 +142,13 @@ def plan(opts: RunOptions) -> Plan:
 
     trains = any(methods[m.method].needs_training for m in resolved.methods)
     training = plan_training(resolved, tasks, trains, expand_task_groups, TASKS, opts.cache_dir)
-    units = expand(resolved, methods, tasks, training)
+    from harness.replay import REPLAY, dataset_key, recording_source
+
+    lab = {t: dataset_key(Path(p)) for t, p in resolved.replay_data.items()}
+    units = expand(resolved, methods, tasks, training, lab)
+    units = [dataclasses.replace(u, replay_source=recording_source(
+        opts.cache_dir, u.task, u.task_version, resolved.spec.seeds.test_start, resolved.episodes, resolved.image_size,
+        resolved.replay_data.get(u.task))) if u.regime == REPLAY else u for u in units]
     run_id = f"{spec.name}-{resolved.profile}-{short_hash([spec.sha256, resolved.profile], 8)}"
     run_dir = Path(opts.out) if opts.out else Path(opts.results_dir) / run_id
     trainings = train_units(units)
@@ -187,8 +199,23 @@ def run(opts: RunOptions) -> RunSummary:
     try:
         done = store.done_ids()
         todo = [u for u in p.units if u.unit_id not in done]
+        if p.resolved.spec.capability == "world_model":
+            from harness.gen4d import I3D_DIR
+            from harness.metrics4d import i3d_path
+
+            model = i3d_path(opts.i3d)
+            if model is not None:
+                feats = {"model": str(model.resolve()), "out": str((p.run_dir / I3D_DIR).resolve())}
+                todo = [dataclasses.replace(u, i3d=feats) for u in todo]
+        if opts.record:
+            from harness.recording import recordings_dir
+
+            rec = str(recordings_dir(p.run_dir).resolve())
+            todo = [dataclasses.replace(u, record_dir=rec) for u in todo]
         # Group by simulator and task so each worker reuses the environment it built.
-        todo.sort(key=lambda u: (u.task, u.regime, u.method, u.label, u.seed))
+        # World-model units: by seed before method, so each recorded episode is rendered once per worker.
+        todo.sort(key=lambda u: (u.task, u.regime, u.method, u.label, u.seed) if u.capability == "policy"
+                  else (u.task, u.regime, u.seed, u.method, u.label))
         summary = RunSummary(p.run_dir, total=len(p.units), skipped=len(p.units) - len(todo), ran=0)
         log = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, file=sys.stderr))
         log(f"run {p.run_dir}: {len(p.units)} units, {summary.skipped} already logged, {len(todo)} to run")
@@ -219,7 +246,7 @@ def _record(outcome, store: RunStore, summary: RunSummary, progress: Progress, l
     if outcome.kind == "fatal":
         raise SimulatorUnavailable(outcome.error)
     summary.errors.append((outcome.unit.unit_id, outcome.error or ""))
-    progress.update(None)
+    progress.update(None, error=True)
     log(f"unit {outcome.unit.unit_id} ({outcome.unit.method} on {outcome.unit.task}, seed "
         f"{outcome.unit.seed}) raised; it stays pending:\n{outcome.error}")
 

@@ -35,3 +35,48 @@ def format_table(table) -> str:
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     fmt = lambda row: "  ".join(x.ljust(w) for x, w in zip(row, widths)).rstrip()  # noqa: E731
     return "\n".join([fmt(head), fmt(["-" * w for w in widths]), *map(fmt, body)])
+
+
+# The 4D metrics `show` lists for world-model runs (the gen4d suite), with their digits.
+WORLD_METRICS = {"psnr": 2, "ssim": 3, "absrel": 3, "delta1": 3, "chamfer_l1": 4}
+
+
+def world_table(run_dirs: list[Path]):
+    """One row per (label, task, regime) of world-model runs: the mean of each 4D metric (NaN: not produced)."""
+    from harness.results import cells_from_runs
+
+    cells = cells_from_runs(run_dirs)
+    cells = cells[cells["suite"].isin(["gen4d"]) & cells["metric"].isin(list(WORLD_METRICS))] if len(cells) else cells
+    if cells.empty:
+        return cells
+    wide = cells.pivot_table(index=["run_id", "method", "label", "task", "regime"], columns="metric", values="value",
+                             aggfunc="first").reset_index()
+    n = cells.groupby(["run_id", "method", "label", "task", "regime"])["n"].max().reset_index()
+    wide = wide.merge(n, on=["run_id", "method", "label", "task", "regime"])
+    return wide.reindex(columns=["run_id", "method", "label", "task", "regime", "n", *WORLD_METRICS]).sort_values(
+        ["task", "regime", "label"], kind="stable").reset_index(drop=True)
+
+
+def format_world_table(table) -> str:
+    from harness.tables.base import marked_label
+
+    head = ["method", "task", "regime", "n", *WORLD_METRICS]
+    body = [[marked_label(r["method"], r["label"]), r["task"], r["regime"], str(int(r["n"]))]
+            + ["-" if r[m] != r[m] else f"{r[m]:.{d}f}" for m, d in WORLD_METRICS.items()]
+            for _, r in table.iterrows()]
+    widths = [max(len(x) for x in col) for col in zip(head, *body)]
+    fmt = lambda row: "  ".join(x.ljust(w) for x, w in zip(row, widths)).rstrip()  # noqa: E731
+    return "\n".join([fmt(head), fmt(["-" * w for w in widths]), *map(fmt, body)])
+
+
+def format_runs(run_dirs: list[Path]) -> str:
+    """What `harness run` and `harness show` print: the success table, and the 4D metrics of world-model runs."""
+    world = world_table(run_dirs)
+    success = cell_table(run_dirs)
+    if world.empty or not success.empty:
+        out = [format_table(success)]
+    else:
+        out = []
+    if not world.empty:
+        out.append("4D generation (means over episodes; - : not produced):\n" + format_world_table(world))
+    return "\n\n".join(out)

@@ -239,6 +239,9 @@ def validate_records(path: Path, records: Iterable[dict]) -> list[dict]:
                 raise StoreError(f"{path}: record {lineno} has no '{col}' column")
             val = rec[col]
             ok = isinstance(val, bool) if typ is bool else (isinstance(val, typ) and not isinstance(val, bool))
+            if col == "success" and val is None and (rec.get("capability") == "world_model"
+                                                     or rec.get("regime") == "replay"):
+                ok = True  # a generated 4D rollout, or a chunk scored on a recording: scores, no success
             if not ok:
                 raise StoreError(f"{path}: record {lineno}: '{col}' should be {typ.__name__}, got {val!r}")
         if rec["unit_id"] in seen:

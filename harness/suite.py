@@ -20,8 +20,8 @@ PROFILES = ("ci", "demo", "small", "paper")  # demo: `make demo`, a ci-sized loo
 # a corpus (harness/corpora/*.yaml, or a path to one) the 4D backbone is pretrained on first.
 SCOPE_KEYS = {"train_on", "pretrain", "corpus_clips", "post_train_steps"}
 TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
-            "seeds", "profiles", "default_profile", "image_size", "metrics"} | SCOPE_KEYS
-PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size"} | SCOPE_KEYS
+            "seeds", "profiles", "default_profile", "image_size", "metrics", "replay_data"} | SCOPE_KEYS
+PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size", "replay_data"} | SCOPE_KEYS
 PER_TASK = "per-task"
 METHOD_KEYS = {"method", "label", "config", "variant"}
 SEED_KEYS = {"train_start", "test_start"}
@@ -80,6 +80,9 @@ class ResolvedSuite:
     pretrain: str | None = None  # a corpus name (corpus/...) or a corpus YAML path; None: no pretraining
     corpus_clips: int | None = None  # clips per corpus source (None: the corpus file's own `clips`)
     post_train_steps: int | None = None  # the pretrained backbone's steps on the training set
+    # The `replay` regime's recordings of a task where they are not the harness's own (harness/replay.py):
+    # task -> a LeRobot v3 folder (relative paths: from the suite file's folder).
+    replay_data: dict[str, str] = field(default_factory=dict)
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -205,7 +208,7 @@ def load_suite(path: Path) -> SuiteSpec:
     if unknown:
         raise c.fail("metrics", f"episode metrics among {sorted(EPISODE_METRICS)}", unknown)
 
-    scope = {k: raw[k] for k in SCOPE_KEYS if k in raw}
+    scope = {k: raw[k] for k in SCOPE_KEYS | {"replay_data"} if k in raw}
     spec = SuiteSpec(
         name=name, version=version, path=path.resolve(), sha256=hashlib.sha256(raw_bytes).hexdigest(),
         capability=capability, description=str(raw.get("description", "")).strip(),
@@ -242,6 +245,7 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         model=prof.get("model"),
         image_size=c.image_size(f"{where}.image_size", prof["image_size"]) if "image_size" in prof
         else spec.image_size,
+        replay_data=_replay_data(c, spec, prof, where),
         **_scope(c, spec, prof, where))
     s = spec.seeds
     train = range(s.train_start, s.train_start + (resolved.demos or 0))
@@ -250,6 +254,23 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         raise ConfigError(f"{spec.path}: profile {profile!r}: train seeds {train.start}..{train.stop - 1} "
                           f"overlap test seeds {test.start}..{test.stop - 1}; move seeds.test_start")
     return resolved
+
+
+def _replay_data(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict[str, str]:
+    """`replay_data` (the profile's over the top level's): task -> an existing LeRobot v3 folder."""
+    key = f"{where}.replay_data" if "replay_data" in prof else "replay_data"
+    raw = prof.get("replay_data", spec.scope.get("replay_data", {}))
+    raw = c.mapping(key, raw if raw is not None else {})
+    out = {}
+    for task, folder in raw.items():
+        if not isinstance(folder, str) or not folder:
+            raise c.fail(f"{key}.{task}", "the path of a LeRobot v3 folder", folder)
+        path = Path(folder) if Path(folder).is_absolute() else spec.path.parent / folder
+        if not (path / "meta" / "info.json").is_file():
+            raise ConfigError(f"{spec.path}: field '{key}.{task}': {path} is not a LeRobot v3 folder (no "
+                              "meta/info.json); record one with `harness demos` or convert a lab's recordings")
+        out[str(task)] = str(path.resolve())
+    return out
 
 
 def _scope(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict:

@@ -73,6 +73,8 @@ def train_units(units: list[EvalUnit]) -> list[TrainUnit]:
         shared = tset is not None and tset.identity() is not None
         # Per-task without a corpus: the id as it was before scopes, so committed runs keep their ids.
         where = ({"training": tset.identity()} if shared else {"task": u.task, "task_version": u.task_version})
+        if shared and tset.per_task:  # per-task with a corpus: one training unit per task, not one for all
+            where.update(task=u.task, task_version=u.task_version)
         ident = {"method": u.method, "config": u.config, **where,
                  "image_size": list(u.image_size), "train_seeds": list(u.train_seeds),
                  "method_version": u.method_version, **({"identity": u.identity} if u.identity else {})}

@@ -78,6 +78,18 @@ class EvalUnit:
     metrics: tuple[str, ...] = ()  # per-episode metrics to compute (the suite's `metrics`); not in the id
     # What a trained method's training unit fits on (harness/protocol.py); its identity is in the id.
     train_set: Any = None  # harness.protocol.TrainingSet | None
+    # What the unit evaluates: "policy" (an episode in the simulator) or "world_model" (a generated 4D
+    # rollout scored against the recorded one, harness/gen4d.py). The suite's capability; in the id
+    # when not "policy", so a gen4d unit never shares an id with an episode of the same method and seed.
+    capability: str = "policy"
+    # Where `--record` writes this unit's rerun recording (run_dir/artifacts/recordings); None: not recorded.
+    # Not in the id: a recording shows an episode, it does not change it.
+    record_dir: str | None = None
+    # The `replay` regime: where the unit's recorded episode is (harness/replay.recording_source); else None.
+    replay_source: dict | None = None
+    # gen4d with an I3D (`--i3d` / HARNESS_I3D): {"model": the TorchScript file, "out": where the unit's
+    # features go}; FVD is computed per cell from them (harness/gen4d.fvd_cells). Not in the id.
+    i3d: dict | None = None
 
     @property
     def train_key(self) -> str | None:
@@ -87,7 +99,8 @@ class EvalUnit:
 
 def identity(method: str, config: dict, task: str, task_version: int, horizon: int, regime: str, seed: int,
              image_size: tuple[int, int], train_seeds: tuple[int, int] | None = None,
-             method_version: int = 1, extra: dict | None = None, training: dict | None = None) -> dict:
+             method_version: int = 1, extra: dict | None = None, training: dict | None = None,
+             capability: str = "policy") -> dict:
     # The suite name, profile and label are bookkeeping: they do not change an episode's outcome.
     ident = {"method": method, "config": config, "task": task, "task_version": task_version,
              "horizon": horizon, "regime": regime, "seed": seed, "image_size": list(image_size)}
@@ -98,12 +111,25 @@ def identity(method: str, config: dict, task: str, task_version: int, horizon: i
         ident["identity"] = extra
     if training:  # a shared training set or a corpus (TrainingSet.identity; None: per-task, ids as before)
         ident["training"] = training
+    if capability != "policy":  # policy units' ids stay what they were before world-model units existed
+        ident["capability"] = capability
     return ident
 
 
+def task_regimes(tcls: type) -> tuple[str, ...]:
+    """The regimes a task can be evaluated in: its own, and `replay` (offline, on recordings of its
+    expert's held-out runs, harness/replay.py) where it has a scripted expert to record them."""
+    from harness.replay import REPLAY
+
+    return tuple(tcls.regimes) + ((REPLAY,) if tcls.expert is not None else ())
+
+
 def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, type],
-           training: dict[str, Any] | None = None) -> list[EvalUnit]:
-    """The suite's units; `training`: each task's TrainingSet (harness/protocol.py), for trained methods."""
+           training: dict[str, Any] | None = None, replay_keys: dict[str, str] | None = None) -> list[EvalUnit]:
+    """The suite's units; `training`: each task's TrainingSet (harness/protocol.py), for trained methods;
+    `replay_keys`: the content key of each task's lab recordings (suite `replay_data`), in its replay ids."""
+    from harness.replay import REPLAY
+
     units = []
     for entry in resolved.methods:
         config = build_config(methods[entry.method], entry, resolved)
@@ -117,10 +143,16 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
             tcls = tasks[task_name]
             tset = (training or {}).get(task_name) if trained else None
             tident = tset.identity() if tset is not None else None
-            for regime in [r for r in resolved.regimes if r in tcls.regimes]:
+            privileged = methods[entry.method](config).uses_privileged()
+            for regime in [r for r in resolved.regimes if r in task_regimes(tcls)]:
+                if regime == REPLAY and privileged:
+                    continue  # a recording has no simulator to give privileged access to
+                lab = (replay_keys or {}).get(task_name) if regime == REPLAY else None
                 for i, seed in enumerate(resolved.test_seeds()):
                     ident = identity(entry.method, cfg, task_name, tcls.version, tcls.horizon, regime,
-                                     seed, resolved.image_size, train_seeds, mversion, extra, tident)
+                                     seed, resolved.image_size, train_seeds, mversion,
+                                     {**extra, "replay_data": lab} if lab else extra, tident,
+                                     resolved.spec.capability)
                     units.append(EvalUnit(
                         unit_id=short_hash(ident, 24), suite=resolved.spec.name,
                         suite_version=resolved.spec.version, profile=resolved.profile,
@@ -129,7 +161,8 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         task=task_name, task_version=tcls.version, robot=tcls.robot,
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
                         image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion,
-                        identity=extra, metrics=resolved.metrics, train_set=tset))
+                        identity=extra, metrics=resolved.metrics, train_set=tset,
+                        capability=resolved.spec.capability))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

@@ -212,11 +212,11 @@ def test_metric_direction_follows_the_table(tmp_path, monkeypatch):
 
 
 def test_metric_no_run_logs_is_not_checked(tmp_path):
-    assert not set(check.METRIC_CHECKS) & {"psnr", "ssim", "fvd", "absrel", "delta1", "delta2", "chamfer_l1"}
-    ref = make_cells(tmp_path / "ref", [("P", "t", 2, 2, {"psnr": 20.0})])
-    checks = compare_runs(ref, make_cells(tmp_path / "new", [("P", "t", 2, 2, {"psnr": 10.0})]))
+    assert not set(check.METRIC_CHECKS) & {"fvd", "delta1", "delta2", "delta3"}
+    ref = make_cells(tmp_path / "ref", [("P", "t", 2, 2, {"delta1": 0.9})])
+    checks = compare_runs(ref, make_cells(tmp_path / "new", [("P", "t", 2, 2, {"delta1": 0.1})]))
     assert not any(c.regression for c in checks)
-    assert "not checked (no tolerance in METRIC_CHECKS): psnr" in format_checks(checks)
+    assert "not checked (no tolerance in METRIC_CHECKS): delta1" in format_checks(checks)
 
 
 def test_warns_for_a_floor_method_and_a_metric_whose_floor_is_too_close(tmp_path, capsys):
@@ -241,6 +241,11 @@ def test_warns_for_a_floor_method_and_a_metric_whose_floor_is_too_close(tmp_path
     assert "WARNING" in capsys.readouterr().out
 
 
+def _floored_by(floor: str) -> list[str]:
+    """The checked metrics whose floors include `floor` (action_error: action_error_hold; psnr: psnr_blank)."""
+    return [m for m, spec in check.METRIC_CHECKS.items() if floor in dict(spec.floors)]
+
+
 def _collapsed_copy(ref: Path, dest: Path, metrics_to_floor: str | None = None) -> tuple[Path, int]:
     """A copy of a reference with every success false; with `metrics_to_floor`, each checked metric set
     to that floor's value (what the broken policy the floor stands for scores)."""
@@ -251,7 +256,7 @@ def _collapsed_copy(ref: Path, dest: Path, metrics_to_floor: str | None = None) 
     for r in recs:
         r["success"] = False
         if metrics_to_floor:
-            for name in check.METRIC_CHECKS:
+            for name in _floored_by(metrics_to_floor):
                 if name in r.get("metrics", {}) and metrics_to_floor in r["metrics"]:
                     r["metrics"][name] = r["metrics"][metrics_to_floor]
     ep.write_text("".join(json.dumps(r) + "\n" for r in recs))
@@ -276,7 +281,7 @@ def test_committed_ci_reference_detects_a_total_collapse(tmp_path, suite):
 
 
 @pytest.mark.parametrize("floor", sorted(check.FLOORS))
-@pytest.mark.parametrize("suite", ["ablation"])
+@pytest.mark.parametrize("suite", ["ablation", "gen4d"])
 def test_committed_ci_reference_detects_a_collapse_to_a_floor(tmp_path, suite, floor):
     """A method that collapsed to what a floor stands for (holding its pose; playing the mean demo
     blind) scores that floor: every metric check that claims to detect a collapse must then fail."""
@@ -287,7 +292,7 @@ def test_committed_ci_reference_detects_a_collapse_to_a_floor(tmp_path, suite, f
         pytest.skip(f"results/reference/ci/{suite} logs no metric of METRIC_CHECKS with floor {floor}")
     new, _ = _collapsed_copy(ref, tmp_path / suite, metrics_to_floor=floor)
     checks = compare_runs(ref, new)
-    claims = [c for c in checks if c.key[-1] in check.METRIC_CHECKS and c.detects_collapse]
+    claims = [c for c in checks if c.key[-1] in _floored_by(floor) and c.detects_collapse]
     assert claims and all(c.regression for c in claims)
 
 

@@ -146,3 +146,74 @@ def test_a_broken_pointaction_and_an_idle_expert_fail_the_simulation_regression(
     for label in GUARDED_BASELINES:
         assert any(x.startswith(f"[REGRESSION] {label}") for x in lines), (label, result.report)
     assert not _unflagged_claims(result)
+
+
+def collapsed_world(cls: type) -> type:
+    """A world model, broken: it runs, then its rollout collapses to mid-grey frames with every point at
+    the first frame's centre (the gen4d floor `_blank`, harness/gen4d.py), whatever it generated."""
+    from harness.core.api import Rollout4D, WorldModel
+
+    class Collapsed(WorldModel):
+        def __init__(self, inner) -> None:
+            self.inner = inner
+
+        def generate(self, obs, instruction, horizon, seed):
+            out = self.inner.generate(obs, instruction, horizon, seed)
+            pts = obs.xyz[np.isfinite(obs.xyz).all(-1)]
+            xyz = None if out.xyz is None else np.broadcast_to(pts.mean(0), out.xyz.shape).astype(np.float32)
+            return Rollout4D(rgb=np.full_like(out.rgb, 128), xyz=xyz)
+
+    class CollapsedMethod(cls):
+        def world_model(self):
+            return Collapsed(super().world_model())
+
+    CollapsedMethod.__name__ = f"Collapsed{cls.__name__}"
+    return CollapsedMethod
+
+
+WORLD_MODELS = ("persistence", "rgb-video", "rgbd-joint", "generic-4d", "cascade-depth", "pointaction")
+
+
+@pytest.mark.regression
+@pytest.mark.timeout(2400)
+def test_collapsed_world_models_fail_the_gen4d_regression(tmp_path):
+    """Every world model of the gen4d suite, collapsed, is flagged by its ci reference."""
+    with ExitStack() as stack:
+        for name in WORLD_MODELS:
+            stack.enter_context(registered_as(name, collapsed_world(METHODS.get(name))))
+        result = _regression(tmp_path, "gen4d")
+    assert result.failed
+    lines = result.report.splitlines()
+    for label in ("Persistence", "RGB video", "RGB-D joint", "Generic 4D", "PointAction RGB + post-hoc depth",
+                  "PointAction |", "PointAction (first XYZ given)"):
+        assert any(x.startswith(f"[REGRESSION] {label}") for x in lines), (label, result.report)
+    assert not _unflagged_claims(result)
+
+
+def idle(cls: type) -> type:
+    """A trained policy, broken: its episodes hold the arm still, whatever it learned."""
+
+    class Idle(cls):
+        def policy(self, task: TaskSpec, episode: Episode) -> Policy:
+            super().policy(task, episode)  # the real method's checks still run
+            return StandStill(task)
+
+    Idle.__name__ = f"Idle{cls.__name__}"
+    return Idle
+
+
+@pytest.mark.regression
+@pytest.mark.timeout(2400)
+def test_an_idle_expert_and_an_idle_groot_like_fail_the_real_replay_regression(tmp_path):
+    """The real-replay reference guards the methods that succeed at ci size (results/reference/ci/NOTES.md):
+    the expert and groot-like, each flagged when it stops moving; the unbroken rows are not blamed."""
+    with ExitStack() as stack:
+        stack.enter_context(registered_as("expert", IdleExpert))
+        stack.enter_context(registered_as("groot-like", idle(METHODS.get("groot-like"))))
+        result = _regression(tmp_path, "real-replay")
+    assert result.failed
+    lines = result.report.splitlines()
+    for label in ("Expert (scripted)", "groot-like"):
+        assert any(x.startswith(f"[REGRESSION] {label}") for x in lines), (label, result.report)
+    assert not any(x.startswith("[REGRESSION] Random") or x.startswith("[REGRESSION] pi-like") for x in lines)
+    assert not _unflagged_claims(result)

@@ -156,3 +156,37 @@ def test_single_frame_history_option():
     assert torch.equal(off[0], spread[0]) and torch.equal(off[1], spread[1])
     half = diffusion_forcing_levels(4000, 13, 0.5, torch.Generator().manual_seed(1), p_single_history=0.5)[1]
     assert 0.5 < (half.sum(1) == 1).float().mean() < 0.6  # 0.5 + 0.5 / 12
+
+
+def test_the_channel_layout_joins_rgb_and_xyz_per_token_and_learns():
+    """ChannelJointDiT (the gen4d suite's rgbd-joint): one token holds both modalities; the same losses
+    and sampler serve it; a separate XYZ noise level is refused (one level per token)."""
+    from methods.common.video_model import ChannelJointDiT, sample_joint
+
+    cfg = VideoModelConfig.preset("tiny")
+    model = ChannelJointDiT(cfg)
+    assert model.transformer.config.in_channels == 2 * cfg.latent_channels
+    rgb, xyz = latents()
+    text = torch.randn(2, 5, cfg.text_dim)
+    v_rgb, v_xyz = model(rgb, xyz, torch.full((2, 3), 500.0), text)
+    assert v_rgb.shape == rgb.shape and v_xyz.shape == xyz.shape
+    with pytest.raises(ValueError, match="one noise level"):
+        model(rgb, xyz, torch.full((2, 3), 500.0), text, t_xyz=torch.zeros(2, 3))
+    losses = train_briefly(model, rgb, xyz, text, steps=40)
+    assert np.mean(losses[-10:]) < np.mean(losses[:10])
+    out_rgb, out_xyz = sample_joint(model, rgb[:, :, :1], xyz[:, :, :1], 3, text, text * 0, steps=2,
+                                    gen=torch.Generator().manual_seed(0))
+    assert torch.equal(out_rgb[:, :, :1], rgb[:, :, :1]) and out_xyz.shape == xyz.shape
+
+
+def test_the_channel_layout_needs_the_first_xyz_given():
+    from methods.pointaction.world_model import WorldModelConfig
+
+    with pytest.raises(ValueError, match="layout 'channels'.*first_xyz 'given'"):
+        WorldModelConfig(layout="channels", first_xyz="generated")
+    with pytest.raises(ValueError, match="layout 'rows'"):
+        WorldModelConfig(layout="rows")
+    from methods.gen4d.rgbd import RGBDJointConfig
+
+    with pytest.raises(ValueError, match="rgbd-joint first_xyz"):
+        RGBDJointConfig(first_xyz="generated")

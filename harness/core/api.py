@@ -132,6 +132,11 @@ class Policy(ABC):
         """Per-episode diagnostics (timings, counters) logged in the record's `policy_info`."""
         return {}
 
+    def recording(self) -> "Rollout4D | None":
+        """What this episode's policy predicted to act on, for `harness run --record` (e.g. the 4D rollout
+        of its first plan, with the robot mask it found); None: nothing beyond its actions."""
+        return None
+
 
 class WorldModel(ABC):
     """A method's 4D predictor (the `world_model` capability)."""

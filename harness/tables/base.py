@@ -117,6 +117,7 @@ class Num:
     bold: bool = False
     pad: bool = True  # \phantom{0} before a single-digit value, so columns align as in the paper
     interval: tuple[float, float] | None = None  # a 95 % interval in the value's units, shown after it
+    spread: float | None = None  # a standard deviation over episodes, shown after it as "± s"
 
     def text(self) -> str:
         return "-" if self.value is None else f"{self.value:.{self.digits}f}"
@@ -137,11 +138,13 @@ class Num:
         if self.pad and abs(self.value) < 10 and not s.startswith("-"):
             s = r"\phantom{0}" + s
         s = rf"\textbf{{{s}}}" if self.bold else s
-        return s + (rf"\,{{\scriptsize{self._interval()}}}" if self.interval is not None else "")
+        s += rf"\,{{\scriptsize{self._interval()}}}" if self.interval is not None else ""
+        return s + (rf"\,{{\scriptsize$\pm${self.spread:.{self.digits}f}}}" if self.spread is not None else "")
 
     def md(self) -> str:
         s = f"**{self.text()}**" if self.bold and self.value is not None else self.text()
-        return s + (f" {self._interval()}" if self.interval is not None and self.value is not None else "")
+        s += f" {self._interval()}" if self.interval is not None and self.value is not None else ""
+        return s + (f" ± {self.spread:.{self.digits}f}" if self.spread is not None and self.value is not None else "")
 
 
 def mark_best(nums: list[Num], higher_is_better: bool = True) -> None:
@@ -201,7 +204,13 @@ def source_note(rs: ResultSet) -> str:
     tasks = {t for m in rs.manifests for t in m.get("tasks", [])}
     on = ""
     if tasks and not any(t.startswith("robocasa/") for t in tasks):
-        on = " on sim15 tasks (ManiSkill3 and robosuite, in the roles of RoboCasa365's; not RoboCasa365)"
+        from harness.catalog import TASK_GROUPS
+
+        on = (" on sim15 tasks (ManiSkill3 and robosuite, in the roles of RoboCasa365's; not RoboCasa365)"
+              if tasks <= set(TASK_GROUPS["sim15"]) else
+              " on simulated tasks (ManiSkill3 and robosuite; not RoboCasa365, not the paper's real robots)")
+    if any(m.get("source") == "operator trials" for m in rs.manifests):  # `harness ingest-trials`
+        on += (" and" if on else "") + " from real-robot trials an operator logged"
     return f"Numbers from this harness's runs ({runs}){on}; not the paper's."
 
 

@@ -9,11 +9,21 @@ from harness.tables.query import cell_value, columns, select, short_task
 
 PAPER_ORDER = ["gr00t-n1.7", "gr00t-n1.5", "pi0.5", "pi0", "pointaction"]
 ARM_NAMES = {"real-xarm7": "xArm7", "real-yam": "YAM", "replay-xarm7": "xArm7 (replay)",
-             "replay-yam": "YAM-role arm (replay)"}
+             "replay-yam": "YAM-role arm (replay)", "sim-xarm7": "XArm7 in simulation (xArm7's role)",
+             "sim-kinova3": "Kinova3 in simulation (YAM's role)"}
 # The paper prints xArm7 rates with one decimal and an average column, YAM (20 rollouts) as integers
 # without one. Other arms (our runs) get one decimal and an average.
 ARM_STYLE = {"real-yam": (0, False)}
 SUITES = ("real-replay",)
+
+
+def arm_task(task: str) -> str:
+    """A cell's task as "<arm>/<Task>": real trials are named so; a simulated arm's task
+    ("robosuite/Lift@xarm7") becomes "sim-xarm7/Lift"."""
+    if "@" in task:
+        name, robot = task.split("@", 1)
+        return f"sim-{robot}/{short_task(name)}"
+    return task
 
 
 class RealWorldTable(Table):
@@ -22,8 +32,12 @@ class RealWorldTable(Table):
     title = "Cross-embodiment evaluation on arms unseen during 4D-video pretraining"
 
     def build(self, rs: ResultSet) -> Rendered | Skipped:
-        df = select(rs, "success_rate", SUITES, ("real",))
+        # Real trials (regime real, tasks "real-<arm>/<Task>"), and our runs' simulated episodes on the unseen
+        # arms (regime id, tasks "<sim>/<Task>@<arm>"), one block per arm either way.
+        df = select(rs, "success_rate", SUITES, ("real", "id") if rs.kind == "runs" else ("real",))
         df = df[~df["aggregate"].astype(bool)] if len(df) else df
+        if len(df):
+            df = df.assign(task=[arm_task(t) for t in df["task"]], regime="real")
         if not len(df):
             return Skipped(self.name, "needs per-task success_rate cells in regime `real` (recorded or "
                            "replayed real-robot rollouts" + (", from a `real-replay` suite run)" if rs.kind == "runs" else ")"))

@@ -11,6 +11,8 @@ transformer loads into the same code (`from_pretrained`); tests use a tiny rando
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 
 import torch
@@ -151,6 +153,31 @@ class JointVideoDiT(nn.Module):
             timestep = rows[:, :, None, :].expand(b, f, h // p_h, 2 * half).reshape(b, -1)
         out = self.transformer(x, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
         return out[..., : z_rgb.shape[-1]], out[..., z_rgb.shape[-1]:]
+
+
+class ChannelJointDiT(nn.Module):
+    """RGB and XYZ latents joined along channels (one token per place holds both, 2C channels in and out):
+    the layout of RGB-D video models such as TesserAct, against JointVideoDiT's width concatenation.
+    The same call as JointVideoDiT, so the losses and samplers serve both; both halves share one noise
+    level per token, so a first XYZ frame cannot be generated beside a given first RGB frame."""
+
+    def __init__(self, cfg: VideoModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.transformer = make_backbone(dataclasses.replace(cfg, latent_channels=2 * cfg.latent_channels))
+
+    def forward(self, z_rgb: torch.Tensor, z_xyz: torch.Tensor, t_frames: torch.Tensor, text: torch.Tensor,
+                t_xyz: torch.Tensor | None = None):
+        if t_xyz is not None:
+            raise ValueError("ChannelJointDiT: one token holds both modalities, so they share one noise level; "
+                             "generate the first XYZ frame with the width layout, or give it (first_xyz 'given')")
+        x = torch.cat([z_rgb, z_xyz], dim=1)
+        b, _, f, h, w = x.shape
+        p_t, p_h, p_w = self.transformer.config.patch_size
+        timestep = t_frames.repeat_interleave((h // p_h) * (w // p_w), dim=1)
+        out = self.transformer(x, timestep=timestep, encoder_hidden_states=text, return_dict=False)[0]
+        c = z_rgb.shape[1]
+        return out[:, :c], out[:, c:]
 
 
 def diffusion_forcing_levels(b: int, f: int, p_clean_history: float, gen: torch.Generator,
@@ -323,3 +350,32 @@ def _sample_from_both(model: JointVideoDiT, first_rgb: torch.Tensor, first_xyz: 
         x = sched.step(v, t, x).prev_sample
         x[:, :, :1] = first
     return x[..., :w], x[..., w:]
+
+
+@torch.no_grad()
+def sample_rgb(backbone, first_rgb: torch.Tensor, frames: int, text: torch.Tensor, null_text: torch.Tensor,
+               steps: int = 40, cfg_scale: float = 2.5, flow_shift: float = 3.0,
+               gen: torch.Generator | None = None, prediction: str = "velocity") -> torch.Tensor:
+    """An RGB-only rollout through the plain backbone (what stage 1 / `rgb_flow_matching_loss` trains):
+    the first latent frame kept clean as history, the rest sampled with UniPC and text CFG as in
+    `sample_joint`. first_rgb (B, C, 1, h, w) -> (B, C, frames, h, w)."""
+    sched = _scheduler(steps, flow_shift)
+    b, c, _, h, w = first_rgb.shape
+    p_t, p_h, p_w = backbone.config.patch_size
+    x = torch.randn((b, c, frames, h, w), generator=gen).to(first_rgb.device)
+    x[:, :, :1] = first_rgb
+    guided = cfg_scale != 1.0
+    k = 2 if guided else 1
+    for t in sched.timesteps:
+        levels = torch.full((k * b, frames), float(t), device=x.device)
+        levels[:, 0] = 0.0
+        timestep = levels.repeat_interleave((h // p_h) * (w // p_w), dim=1)
+        xx = torch.cat([x] * k)
+        out = backbone(xx, timestep=timestep, encoder_hidden_states=torch.cat([text, null_text][:k]),
+                       return_dict=False)[0]
+        v = velocity(out, xx, levels / 1000, prediction)
+        if guided:
+            v = v[b:] + cfg_scale * (v[:b] - v[b:])
+        x = sched.step(v, t, x).prev_sample
+        x[:, :, :1] = first_rgb
+    return x

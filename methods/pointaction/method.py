@@ -30,6 +30,7 @@ import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -132,6 +133,8 @@ class PointActionMethod(Method):
     # What each version changed: CHANGELOG.md ("PointAction method versions").
     version = 14
     paper_key = "pointaction"
+    # A subclass that is a world model only (the 4D baselines, methods/gen4d/): no decoder, no segmenter.
+    world_only: ClassVar[bool] = False
 
     def __init__(self, config: PointActionConfig | None = None) -> None:
         super().__init__(config)
@@ -225,13 +228,14 @@ class PointActionMethod(Method):
 
         decoder = replace(budget.decoder, inputs=v.inputs, chunk=cfg.frames)
         shifts = budget.decoder_shifts
-        part("decoder", {"decoder": config_dict(decoder), "steps": budget.decoder_steps, "batch": budget.decoder_batch,
-                         "stride": cfg.stride, "shifts": shifts},
-             lambda d: _train_decoder(request.demos.chunks(cfg.frames + shifts, cfg.stride) if shifts else clips(),
-                                      decoder, budget, request.seed, d, request.log, device))
+        if not self.world_only:
+            part("decoder", {"decoder": config_dict(decoder), "steps": budget.decoder_steps,
+                             "batch": budget.decoder_batch, "stride": cfg.stride, "shifts": shifts},
+                 lambda d: _train_decoder(request.demos.chunks(cfg.frames + shifts, cfg.stride) if shifts else clips(),
+                                          decoder, budget, request.seed, d, request.log, device))
         if v.source == "generated":
-            world = replace(budget.world, text_encoder=cfg.text_encoder, first_xyz=cfg.first_xyz,
-                            **GEOMETRIES[cfg.geometry])
+            world = self.world_spec(replace(budget.world, text_encoder=cfg.text_encoder, first_xyz=cfg.first_xyz,
+                                            **GEOMETRIES[cfg.geometry]))
             base = {}
             if cfg.pretrained:
                 from methods.pointaction.pretrained import PRETRAINED_REQUIRES, pretrained_fingerprint
@@ -255,12 +259,13 @@ class PointActionMethod(Method):
                            on_demos=False)
                 paths["world-pretrain"] = str(pre)
                 if cfg.post_train_steps:
-                    part("world", config_dict(world), lambda d: _post_train_world(
+                    part("world", config_dict(world), lambda d: self.post_train_world(
                         pre, clips(), instructions(), cfg.post_train_steps, request.seed, d, request.log, device),
-                        {**base, "pretrained_part": pre.name, "post_train_steps": cfg.post_train_steps})
+                        {**base, "pretrained_part": pre.name, "post_train_steps": cfg.post_train_steps,
+                         **self.post_train_key()})
                 else:
                     paths["world"] = str(pre)
-            if "robot" in v.inputs and cfg.segmenter == "learned":
+            if "robot" in v.inputs and cfg.segmenter == "learned" and not self.world_only:
                 part("segmenter", {"segmenter": config_dict(budget.segmenter), "steps": budget.segmenter_steps},
                      lambda d: _train_segmenter(clips(), budget.segmenter, budget.segmenter_steps, request.seed, d,
                                                 request.log, device))
@@ -275,13 +280,26 @@ class PointActionMethod(Method):
              "corpus": None if request.pretrain is None else request.pretrain.key}, indent=2))
         return timings
 
+    def world_spec(self, world: WorldModelConfig) -> WorldModelConfig:
+        """The world model this method trains, from the budget's (a 4D baseline changes it)."""
+        return world
+
+    def post_train_key(self) -> dict:
+        """What tells this method's post-training apart in the part's key ({}: PointAction's own)."""
+        return {}
+
+    def post_train_world(self, pretrained: Path, clips: list[dict], instructions: list[str], steps: int, seed: int,
+                         folder: Path, log, device: torch.device) -> None:
+        """Post-train the corpus-pretrained world model on the training set (a 4D baseline changes how)."""
+        _post_train_world(pretrained, clips, instructions, steps, seed, folder, log, device)
+
     def load(self, directory: Path) -> None:
         from methods.pointaction.decoder import load_decoder
 
         meta = json.loads((Path(directory) / "components.json").read_text())
         parts = meta["parts"]
         device = resolve_device()
-        self.parts = {"decoder": load_decoder(Path(parts["decoder"])).to(device)}
+        self.parts = {"decoder": load_decoder(Path(parts["decoder"])).to(device)} if "decoder" in parts else {}
         if "world" in parts:
             from methods.pointaction.world_model import PointWorldModel
 
@@ -352,6 +370,7 @@ class PointActionPolicy(Policy):
         self.m, self.task, self.seed, self.privileged = method, task, episode.seed, episode.privileged
         self.cfg = method.config
         self.plans, self.rows_done, self.last = 0, 0, None
+        self.first_plan: Rollout4D | None = None
         self.info = {"gen_s": 0.0, "segment_s": 0.0, "depth_s": 0.0, "decode_s": 0.0, "oracle_s": 0.0,
                      "empty_mask_frames": 0, "cached_rollouts": 0}
 
@@ -396,6 +415,8 @@ class PointActionPolicy(Policy):
                 frames["robot_mask"] = m.parts["segmenter"].segment(gen["rgb"])
                 self.info["segment_s"] += time.perf_counter() - t
                 self.info["empty_mask_frames"] += int((~frames["robot_mask"].any((1, 2))).sum())
+        if self.plans == 0:  # what `--record` shows: the rollout the first chunk was decoded from
+            self.first_plan = Rollout4D(rgb=frames["rgb"], xyz=frames["xyz"], robot_mask=frames.get("robot_mask"))
         t = time.perf_counter()
         feeds = frame_inputs(frames, v.inputs, decoder.cfg.n_points, seed=self.seed)
         feeds = {k: torch.as_tensor(x)[None] for k, x in feeds.items()}
@@ -408,6 +429,9 @@ class PointActionPolicy(Policy):
 
     def episode_info(self) -> dict:
         return {**{k: round(v, 3) if isinstance(v, float) else v for k, v in self.info.items()}, "plans": self.plans}
+
+    def recording(self) -> Rollout4D | None:
+        return self.first_plan
 
 
 # -- training helpers (one per part; each writes its checkpoint into the folder it is given) ----------

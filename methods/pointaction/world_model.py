@@ -31,7 +31,7 @@ from methods.pointaction.pretrained import check_pretrained_config, pretrained_f
 from methods.pointaction.text_encoder import make_text_encoder
 from methods.common.video_model import PREDICTIONS
 from methods.common.video_model import PRESETS as DIT_PRESETS
-from methods.common.video_model import (JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
+from methods.common.video_model import (ChannelJointDiT, JointVideoDiT, VideoModelConfig, add_lora, flow_matching_loss,
                                              make_backbone, rgb_flow_matching_loss, sample_joint)
 from methods.pointaction.world_geometry import (box_centre_filled, camera_rays, fixed_camera_origin, normalised,
                                                 onto_rays, rgb_to_unit, snap_to_background, static_background,
@@ -43,6 +43,7 @@ from methods.pointaction.xyz_codings import XYZ_CODINGS, XYZ_REFERENCES, make_co
 LATENT_STATS = ("channel", "position")
 LR_SCHEDULES = ("constant", "cosine")
 FIRST_XYZ = ("given", "generated")
+LAYOUTS = ("width", "channels")
 
 
 def latent_statistics(z_rgb: torch.Tensor, z_xyz: torch.Tensor, kind: str) -> dict:
@@ -103,6 +104,10 @@ class WorldModelConfig:
     # first RGB frame alone, as in the paper: the first XYZ frame is generated with the rest). Left out of
     # part keys and budget fingerprints at "given", which stay what they were (FIRST_XYZ).
     first_xyz: str = field(default="given", metadata={OMIT_AT_DEFAULT: True})
+    # How RGB and XYZ latents are joined: "width" (PointAction's: side by side, a modality embedding each,
+    # shared RoPE; RGB-pretrained first, LoRA after) or "channels" (one token holds both: the RGB-D
+    # models' layout, TesserAct's role in the gen4d suite; all of it trained at once). LAYOUTS.
+    layout: str = field(default="width", metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.xyz_coding not in XYZ_CODINGS:
@@ -140,6 +145,11 @@ class WorldModelConfig:
         if self.first_xyz == "generated" and self.codec_reference:
             raise ValueError("world model first_xyz 'generated' has no true first frame for the codec to decode "
                              "beside the latents: set codec_reference false")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"world model layout {self.layout!r}: choose one of {list(LAYOUTS)}")
+        if self.layout == "channels" and (self.first_xyz == "generated" or self.pretrained):
+            raise ValueError("world model layout 'channels' shares one noise level per token and trains from "
+                             "scratch: it needs first_xyz 'given' and no pretrained folder")
         if self.pretrained:
             check_pretrained_config(self)
 
@@ -173,7 +183,7 @@ class PointWorldModel:
             self.dit = JointVideoDiT.from_pretrained(cfg.pretrained, vcfg)
         else:
             self.codec = LightCodec(cfg.codec())
-            self.dit = JointVideoDiT(vcfg, make_backbone(vcfg))
+            self.dit = ChannelJointDiT(vcfg) if cfg.layout == "channels" else JointVideoDiT(vcfg, make_backbone(vcfg))
         text_path = cfg.text_encoder_path or (cfg.pretrained if cfg.text_encoder == "umt5" else "")
         self.text = make_text_encoder(cfg.text_encoder, vcfg.text_dim, text_path or None)
         self.xyz_norm: XYZNorm | None = None
@@ -343,9 +353,11 @@ class PointWorldModel:
         def batches():
             return _batches(len(z_rgb), text, null, cfg, gen, dev)
 
+        low = cfg.dit_train_dtype == "bfloat16"
+        if cfg.layout == "channels":
+            return self._fit_channels(z_rgb, z_xyz, batches, gen, low, out, log)
         # Stage 1: RGB only, plain backbone.
         backbone = self.dit.transformer
-        low = cfg.dit_train_dtype == "bfloat16"
         t1 = time.perf_counter()
         with bf16_matmuls(backbone, enabled=low):
             losses = _train(backbone.parameters(), cfg.lr, cfg.rgb_steps, batches(), cfg.lr_schedule,
@@ -369,6 +381,20 @@ class PointWorldModel:
         self.dit.eval()
         return out
 
+    def _fit_channels(self, z_rgb, z_xyz, batches, gen, low: bool, out: dict, log) -> dict:
+        """The channel layout: the joint objective on every weight for both stages' steps (its input and
+        output layers are new, so there is no RGB-only stage to start from)."""
+        cfg = self.cfg
+        steps = cfg.rgb_steps + cfg.joint_steps
+        t = time.perf_counter()
+        with bf16_matmuls(self.dit, enabled=low):
+            losses = _train(self.dit.parameters(), cfg.lr, steps, batches(), cfg.lr_schedule,
+                            lambda idx, txt: flow_matching_loss(self.dit, z_rgb[idx], z_xyz[idx], txt, gen))
+        out["joint_s"], out["joint_loss"] = time.perf_counter() - t, _ends(losses)
+        log(f"  joint RGB + XYZ channels, every weight: {steps} steps, loss {_fmt(losses)}, {out['joint_s']:.0f} s")
+        self.dit.eval()
+        return out
+
     def post_train(self, rgb: np.ndarray, xyz: np.ndarray, instructions: list[str], steps: int, seed: int = 0,
                    log=print, cam2world: np.ndarray | None = None) -> dict:
         """Post-training (the paper's 1,000 iterations on the benchmark's seen split): stage 2's objective,
@@ -376,7 +402,7 @@ class PointWorldModel:
         codec, the 4DNeX box, the latent statistics, the coding's scale), so the backbone sees latents as it
         learned them; the static background, a property of the evaluated scenes' camera, is measured again."""
         cfg, dev = self.cfg, self.device
-        if not self.lora:
+        if not self.lora and cfg.layout != "channels":
             raise ValueError("post_train continues stage 2's adapters: give it a model that `fit` trained")
         gen = torch.Generator().manual_seed(seed + 1)  # draws apart from pretraining's (same first seed)
         torch.manual_seed(seed + 1)
@@ -384,7 +410,8 @@ class PointWorldModel:
         z_rgb, z_xyz = self.encode(rgb, xyz)  # normalised as in pretraining
         text = self.text.encode(list(instructions)).to(dev)
         null = self.text.null(len(instructions)).to(dev)
-        params = list(self._adapters().values())
+        # The channel layout has no adapters: every weight goes on training.
+        params = list(self.dit.parameters()) if cfg.layout == "channels" else list(self._adapters().values())
         self.dit.train()
         t0 = time.perf_counter()
         with bf16_matmuls(self.dit, enabled=cfg.dit_train_dtype == "bfloat16"):
