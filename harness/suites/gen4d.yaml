@@ -30,9 +30,11 @@ profiles:
   # minutes on 2 cores: the simulation ci profile's training (the same parts), 4 held-out episodes a cell
   ci: {tasks: [maniskill/PushCube], train_on: [maniskill/PushCube], episodes: 4, demos: 20, model: tiny,
        corpus_clips: 2, post_train_steps: 40}
-  # the simulation small profile's training (the same parts), 10 held-out episodes a cell
+  # the four seen tasks of the simulation small profile, 10 held-out episodes a cell, at tiny sizes with ten
+  # times ci's post-training: four world models pretrained at small size would cost about 15,000 core-s
+  # (results/gen4d-small/NOTES.md)
   small: {tasks: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift, robosuite/Stack],
           train_on: [maniskill/PickCube, maniskill/PushCube, robosuite/Lift, robosuite/Stack],
-          episodes: 10, demos: 40, model: small, corpus_clips: 8, post_train_steps: 400}
+          episodes: 10, demos: 40, model: tiny, corpus_clips: 8, post_train_steps: 400}
   paper: {episodes: 100, demos: 100, model: paper, image_size: [128, 128], corpus_clips: 1000,
           post_train_steps: 1000}

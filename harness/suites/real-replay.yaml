@@ -30,7 +30,9 @@ profiles:
   # episodes a cell: groot-like's 50 % at ci size is then guarded by its pooled test (results/reference/ci/NOTES.md)
   ci: {tasks: [robosuite/Lift@xarm7, robosuite/Lift@kinova3], episodes: 6, demos: 10, model: tiny,
        corpus_clips: 2, post_train_steps: 40}
+  # two tasks an arm at tiny sizes, with more demos, episodes and post-training than ci; the backbone is the
+  # one gen4d's small profile pretrains (the same corpus and config) (results/real-replay-small/NOTES.md)
   small: {tasks: [robosuite/Lift@xarm7, robosuite/Stack@xarm7, robosuite/Lift@kinova3, robosuite/Stack@kinova3],
-          episodes: 10, demos: 20, model: small, corpus_clips: 8, post_train_steps: 200}
+          episodes: 10, demos: 20, model: tiny, corpus_clips: 8, post_train_steps: 200}
   paper: {episodes: 100, demos: 50, model: paper, image_size: [128, 128], corpus_clips: 1000,
           post_train_steps: 500}
