@@ -35,6 +35,7 @@ from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, CameraSpec, Vid
 from harness.core.errors import ConfigError, HarnessError
 from harness.core.geometry import depth_to_xyz
 from harness.core.identity import short_hash
+from harness.paths import data_path
 from harness.parts import CACHE_VERSION
 
 TOP_KEYS = {"name", "version", "description", "clips", "seed_start", "sources"}
@@ -102,8 +103,7 @@ def load_corpus(path: Path) -> CorpusSpec:
                 raise ConfigError(f"{path}: field '{where}.task': expected a registered task name, got {s['task']!r}")
             sources.append(CorpusSource(task=s["task"], clips=clips))
         else:
-            folder = Path(os.path.expanduser(str(s["lerobot"])))
-            folder = folder if folder.is_absolute() else (path.parent / folder)
+            folder = data_path(os.path.expanduser(str(s["lerobot"])), path.parent, path, f"{where}.lerobot")
             if not (folder / "meta" / "info.json").is_file():
                 raise ConfigError(f"{path}: field '{where}.lerobot': {folder} has no meta/info.json; give a "
                                   "LeRobot v3 dataset folder")

@@ -4,17 +4,20 @@ what determines them; per-episode state lives only in the Policy made for the ep
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from harness.catalog import METHODS, TASKS
 from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, WORLD_MODEL, Episode, Policy, PrivilegedAccess
-from harness.core.errors import RemotePolicyError
+from harness.core.errors import EpisodeFault
 from harness.episode_metrics import BLIND_SEEDS, action_error, blind_rows
 from harness.units import EvalUnit
+from harness.wall_clock import wall_clock_limit
 from tasks.base import Task, TaskOptions
 from tasks.rollout import Rollout
 
@@ -27,6 +30,11 @@ class WorkerState:
     blind: dict[tuple, object] = field(default_factory=dict)
     recordings: dict[tuple, dict] = field(default_factory=dict)  # gen4d: the last recorded episode's truth
     i3d: tuple = (None, None)  # gen4d with FVD: (path, the loaded TorchScript I3D)
+    on_limit_start: Callable[[], None] | None = None  # a worker: tells its parent a unit's clock started
+
+    def limit(self, unit: EvalUnit):
+        """The unit's wall-clock limit (its suite's `episode_timeout_s`) from here on."""
+        return wall_clock_limit(unit.timeout_s, self.on_limit_start)
 
     def task(self, name: str, regime: str, render: bool, image_size: tuple[int, int], role: str = "episode") -> Task:
         """The worker's simulator for (task, regime, render, size); `role` "shadow" is a second copy for
@@ -70,6 +78,15 @@ class WorkerState:
             self.blind[key] = blind_rows([self.expert_rows(unit, s) for s in range(first, first + count)])
         return self.blind[key]
 
+    def drop_task(self, task: Task) -> None:
+        """Close a simulator a fault may have left in a bad state; the next unit builds a fresh one."""
+        for key in [k for k, v in self.tasks.items() if v is task]:
+            del self.tasks[key]
+        try:
+            task.close()
+        except Exception:  # closing a crashed simulator may raise again: it is dropped either way
+            pass
+
     def close(self) -> None:
         for t in self.tasks.values():
             t.close()
@@ -99,14 +116,22 @@ class EpisodeAccess(PrivilegedAccess):
 
 
 def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
+    """The unit's record. Its wall-clock limit covers the episode and its scoring, not the worker's first
+    build of the simulator and the method (world-model and replay units: the whole unit)."""
     if unit.capability == WORLD_MODEL:
         from harness.gen4d import run_world_model_unit
 
-        return run_world_model_unit(unit, state)
+        with state.limit(unit):
+            return run_world_model_unit(unit, state)
     if unit.replay_source is not None:
         from harness.replay import run_replay_unit
 
-        return run_replay_unit(unit, state)
+        with state.limit(unit):
+            return run_replay_unit(unit, state)
+    return _run_episode(unit, state)
+
+
+def _run_episode(unit: EvalUnit, state: WorkerState) -> dict:
     t0 = time.perf_counter()
     method = state.method(unit)
     # A recording shows the camera even for a method that does not look (rendering changes no outcome).
@@ -114,38 +139,60 @@ def run_unit(unit: EvalUnit, state: WorkerState) -> dict:
     spec = task.spec
     episode = Episode(unit.seed, EpisodeAccess(state, task, unit) if method.uses_privileged() else None)
     executed = []  # the end effector's path, for a recording
-    try:
-        roll = Rollout(task, lambda: method.policy(spec, episode), unit.seed, observe_every_step=bool(unit.record_dir))
-        if unit.record_dir:
+    sim, make_policy, faults = task, (lambda: method.policy(spec, episode)), ()
+    if os.environ.get("HARNESS_FAULTS"):  # fault injection (harness/faults.py): tests of the handling below
+        from harness.faults import inject
+
+        sim, make_policy, faults = inject(unit, task, make_policy)
+    roll = Rollout(sim, make_policy, unit.seed, observe_every_step=bool(unit.record_dir))
+    with state.limit(unit):
+        try:
+            if unit.record_dir:
+                from tasks.control import ee_converter
+
+                conv = ee_converter(task)
+                for step in roll:
+                    executed.append(conv.position(step.result.obs))
+            else:
+                roll.run()
+        except EpisodeFault as e:
+            # The simulator or the policy failed (a remote server down, slow or answering garbage among
+            # them, after the client's own retries): the episode failed, for that reason; the run goes on.
+            if e.reason in REBUILD_AFTER:
+                state.drop_task(task)
+            return fault_record(unit, e, steps=roll.steps, chunks=roll.chunks, horizon=spec.horizon,
+                                wall_s=time.perf_counter() - t0, timings=roll.timings)
+        if "harness_error" in faults:
+            from harness.faults import InjectedFault
+
+            raise InjectedFault("injected harness error after the episode")
+        metrics = {}
+        if "action_error" in unit.metrics and TASKS.get(unit.task).expert is not None:
             from tasks.control import ee_converter
 
-            conv = ee_converter(task)
-            for step in roll:
-                executed.append(conv.position(step.result.obs))
-        else:
-            roll.run()
-    except RemotePolicyError as e:
-        # A remote server down, slow or answering garbage: the episode failed, for that reason (the
-        # client already retried as its config says); the run goes on with the other units.
-        return {**_identity(unit), "success": False, "steps": 0, "chunks": 0, "horizon": spec.horizon,
-                "failure": f"remote: {e.reason}", "policy_info": {"remote_error": e.reason},
-                "wall_s": round(time.perf_counter() - t0, 4), "timings": {}}
-    metrics = {}
-    if "action_error" in unit.metrics and TASKS.get(unit.task).expert is not None:
-        from tasks.control import ee_converter
+            start = ee_converter(task).position(roll.first_obs)
+            metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit), state.blind_rows(unit)))
+        if unit.record_dir:
+            record_episode(unit, roll.first_obs, roll.policy.recording(), roll.first_chunk, np.asarray(executed), None,
+                           roll.success)
+        return {
+            **_identity(unit), "success": roll.success, "steps": roll.steps, "chunks": roll.chunks,
+            "horizon": spec.horizon, "failure": None if roll.success else "timeout",
+            "policy_info": roll.policy.episode_info(), **({"metrics": metrics} if metrics else {}),
+            "wall_s": round(time.perf_counter() - t0, 4),
+            "timings": {k: round(v, 4) for k, v in roll.timings.items()},
+        }
 
-        start = ee_converter(task).position(roll.first_obs)
-        metrics.update(action_error(roll.first_chunk, start, state.expert_rows(unit), state.blind_rows(unit)))
-    if unit.record_dir:
-        record_episode(unit, roll.first_obs, roll.policy.recording(), roll.first_chunk, np.asarray(executed), None,
-                       roll.success)
-    return {
-        **_identity(unit), "success": roll.success, "steps": roll.steps, "chunks": roll.chunks,
-        "horizon": spec.horizon, "failure": None if roll.success else "timeout",
-        "policy_info": roll.policy.episode_info(), **({"metrics": metrics} if metrics else {}),
-        "wall_s": round(time.perf_counter() - t0, 4),
-        "timings": {k: round(v, 4) for k, v in roll.timings.items()},
-    }
+
+REBUILD_AFTER = ("sim_crash", "sim_hang", "nan_obs")  # faults after which the worker's simulator is rebuilt
+
+
+def fault_record(unit: EvalUnit, fault: EpisodeFault, steps: int = 0, chunks: int = 0, horizon: int | None = None,
+                 wall_s: float = 0.0, timings: dict | None = None) -> dict:
+    """The record of an episode a fault ended: failed, `failure` the fault's reason, `fault` what happened."""
+    return {**_identity(unit), "success": False if unit.capability != WORLD_MODEL else None, "steps": steps,
+            "chunks": chunks, "horizon": horizon, "failure": fault.reason, "fault": fault.detail, "policy_info": {},
+            "wall_s": round(wall_s, 4), "timings": {k: round(v, 4) for k, v in (timings or {}).items()}}
 
 
 def record_episode(unit: EvalUnit, first_obs, predicted, chunk, executed, truth: dict | None,

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass
 from typing import Iterator
 
-from harness.core.errors import ConfigError, HarnessError, SimulatorUnavailable
+from harness.core.errors import ConfigError, EpisodeFault, HarnessError, SimulatorUnavailable
 from harness.units import EvalUnit
 
 EXECUTORS = ("local", "process")
@@ -25,14 +26,24 @@ class Outcome:
 
 
 def _attempt(unit: EvalUnit, state) -> Outcome:
-    from harness.episode import run_unit
+    """Run the unit: its record (a fault in the episode is a failed record, harness/episode.py), or, where
+    the harness's own code raised, the error after `unit.retries` more tries (the unit stays pending)."""
+    from harness.episode import fault_record, run_unit
 
-    try:
-        return Outcome(unit, "ok", record=run_unit(unit, state))
-    except SimulatorUnavailable as e:
-        return Outcome(unit, "fatal", error=str(e))
-    except Exception:
-        return Outcome(unit, "error", error=traceback.format_exc(limit=8))
+    for left in range(unit.retries, -1, -1):
+        t0 = time.perf_counter()
+        try:
+            return Outcome(unit, "ok", record=run_unit(unit, state))
+        except SimulatorUnavailable as e:
+            return Outcome(unit, "fatal", error=str(e))
+        except EpisodeFault as e:  # the wall-clock limit struck outside the episode loop (scoring it)
+            return Outcome(unit, "ok", record=fault_record(unit, e, wall_s=time.perf_counter() - t0))
+        except Exception:
+            error = traceback.format_exc(limit=8)
+            if left:
+                state.close()  # a fresh simulator and method for the next try
+                state.methods.clear()
+    return Outcome(unit, "error", error=error)
 
 
 class LocalExecutor:
@@ -96,6 +107,11 @@ def init_worker() -> None:
     _WORKER_STATE = WorkerState()
 
 
+def worker_state():
+    """This worker process's WorkerState (init_worker made it)."""
+    return _WORKER_STATE
+
+
 def run_in_worker(unit: EvalUnit) -> Outcome:
     outcome = _attempt(unit, _WORKER_STATE)
     return Outcome(unit, outcome.kind, record=outcome.record and {**outcome.record, "worker": os.getpid()},
@@ -103,7 +119,8 @@ def run_in_worker(unit: EvalUnit) -> Outcome:
 
 
 class ProcessExecutor:
-    """A pool of spawned worker processes (spawn: EGL/Vulkan contexts do not survive fork)."""
+    """Spawned worker processes, watched by the parent (harness/worker_pool.py): a worker that dies or
+    hangs past a unit's limit fails that unit's episode, and a fresh one takes its place."""
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
@@ -111,21 +128,15 @@ class ProcessExecutor:
         self.workers = workers
 
     def map(self, units: list[EvalUnit]) -> Iterator[Outcome]:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=init_worker) as pool:
-            pending = {pool.submit(run_in_worker, u): u for u in units}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        unit = pending.pop(fut)
-                        try:
-                            yield fut.result()
-                        except Exception as e:  # the worker died (e.g. killed, out of memory)
-                            yield Outcome(unit, "error", error=f"worker failed: {e!r}")
-            finally:
-                for fut in pending:
-                    fut.cancel()
+        from harness.worker_pool import EpisodePool
+
+        with EpisodePool(self.workers) as pool:
+            pending = {pool.submit(u): u for u in units}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    pending.pop(fut)
+                    yield fut.result()
 
 
 def make_executor(name: str, workers: int):

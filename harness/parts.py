@@ -4,13 +4,19 @@ variants, workers and runs share, each built once.
     CACHE/components/<kind>-<hash>/   a part, named by a hash of what makes it (its kind and key)
 
 A folder is built under a temporary name and renamed into place, so an interrupted build leaves
-nothing reusable and nothing depends on which worker made it. Parallel workers that need the same
+nothing reusable and nothing depends on which worker made it. It holds the SHA-256 of each of its files
+(CHECKSUMS), checked whenever the folder is handed out: a part changed on disk after it was built is
+moved aside and built again, never loaded. Parallel workers that need the same
 part at once take an exclusive lock beside it: the second waits and reuses the first one's folder.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import shutil
+import sys
+import time
 from contextlib import contextmanager
 from contextvars import ContextVar
 from pathlib import Path
@@ -43,24 +49,73 @@ def parts_busy_raise():
         _WAIT_FOR_PARTS.reset(token)
 
 
+CHECKSUMS = ".sha256.json"  # in each part's folder: {relative path: sha256} of every other file
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    out = {}
+    for f in sorted(p for p in folder.rglob("*") if p.is_file() and p.name != CHECKSUMS):
+        h = hashlib.sha256()
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        out[f.relative_to(folder).as_posix()] = h.hexdigest()
+    return out
+
+
+def _seal(folder: Path) -> None:
+    (folder / CHECKSUMS).write_text(json.dumps(_digests(folder), indent=1, sort_keys=True) + "\n")
+
+
+def changed_files(folder: Path) -> list[str]:
+    """The files of a built part that differ from its checksums (added, removed or edited); [] when intact.
+    A folder built before checksums existed is sealed as it is now (trusted on first use)."""
+    sums = folder / CHECKSUMS
+    if not sums.is_file():
+        _seal(folder)
+        return []
+    try:
+        want = json.loads(sums.read_text())
+    except ValueError:
+        return [CHECKSUMS]
+    got = _digests(folder)
+    return sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+
+
+def _intact(final: Path) -> bool:
+    """Whether the built part at `final` is as it was built; if not it is moved aside (kept, to look at)."""
+    changed = changed_files(final)
+    if not changed:
+        return True
+    aside = final.with_name(f"{final.name}.changed-{int(time.time())}")
+    try:
+        final.rename(aside)
+    except FileNotFoundError:  # another process moved it aside first
+        return False
+    print(f"[parts] {final}: {', '.join(changed[:3])}{' ...' if len(changed) > 3 else ''} changed on disk after "
+          f"the part was built (SHA-256); moved to {aside.name}, building it again", file=sys.stderr)
+    return False
+
+
 def atomic_dir(final: Path, build: Callable[[Path], None]) -> Path:
     """Build a folder under a temporary name and rename it into place (a crash leaves no half).
     Parallel training workers may need the same part at once: an exclusive lock beside the folder
     makes the second wait for the first and reuse its folder, rather than build it again (or delete
     the first one's half-built copy); under `parts_busy_raise` the second raises PartBusy instead."""
     final = Path(final)
-    if final.exists():
+    if final.exists() and _intact(final):
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
     lock = lock_file(final)
     with _exclusive(lock, busy=None if _WAIT_FOR_PARTS.get() else final):
-        if final.exists():  # built by another process while this one waited
+        if final.exists():  # built by another process while this one waited (and sealed by it)
             return final
         tmp = final.with_name(final.name + ".partial")
         if tmp.exists():
             shutil.rmtree(tmp)  # left by an interrupted run: start it again
         tmp.mkdir(parents=True)
         build(tmp)
+        _seal(tmp)
         tmp.rename(final)
         # Safe while still held: anyone who opens the lock from now on finds `final` once they hold it.
         lock.unlink(missing_ok=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness.core.errors import HarnessError, StoreError
-from harness.store import EPISODES, MANIFEST, load_runs, read_jsonl
+from harness.store import EPISODES, MANIFEST, load_runs, read_jsonl, read_jsonl_lines
 
 PAPER_DIR = Path("results/paper")
 RUNS_DIR = Path("results/runs")
@@ -55,7 +55,7 @@ def _check_cell(path: Path, lineno: int, rec: dict) -> None:
 def read_cells_file(path: Path) -> list[dict]:
     rows = []
     seen: dict[tuple, int] = {}
-    for lineno, rec in enumerate(read_jsonl(path), 1):
+    for lineno, rec in read_jsonl_lines(path):
         _check_cell(path, lineno, rec)
         key = tuple(rec.get(k) for k in KEY)
         if key in seen:

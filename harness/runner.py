@@ -338,8 +338,9 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from harness.executors import Outcome, die_with_parent, init_worker, run_in_worker
+    from harness.executors import die_with_parent
     from harness.training import PartBusy, train_group_in_worker
+    from harness.worker_pool import EpisodePool
 
     training = {(t.config_hash, t.train_key) for g in groups for t in g}
     queue = TrainingQueue(round_robin(groups))
@@ -348,12 +349,12 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
         f"processes; each unit's episodes are evaluated as soon as it has trained")
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(n_train, mp_context=ctx, initializer=die_with_parent) as tpool, \
-            ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=init_worker) as epool:
+            EpisodePool(opts.workers) as epool:
         futures: dict = {}
 
         def evaluate(units: list[EvalUnit]) -> None:
             for u in units:
-                futures[epool.submit(run_in_worker, u)] = ("eval", u)
+                futures[epool.submit(u)] = ("eval", u)
 
         def train_next() -> None:
             # One job per training worker at a time, so a job put back goes behind the ones not yet run.
@@ -387,11 +388,7 @@ def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUn
                         evaluate([u for u in todo if (u.config_hash, u.train_key) in ok])
                         train_next()
                         continue
-                    try:
-                        outcome = fut.result()
-                    except Exception as e:
-                        outcome = Outcome(item, "error", error=f"worker failed: {e!r}")
-                    _record(outcome, store, summary, progress, log)
+                    _record(fut.result(), store, summary, progress, log)
         finally:
             for fut in futures:
                 fut.cancel()

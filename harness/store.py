@@ -87,21 +87,54 @@ def _repair_torn_tail(path: Path) -> int:
 
 
 def read_jsonl(path: Path) -> list[dict]:
+    return [rec for _, rec in read_jsonl_lines(path)]
+
+
+def read_jsonl_lines(path: Path) -> list[tuple[int, dict]]:
+    """(file line number, record) for each finished line; blank lines skipped, a torn last line dropped. A
+    line that is not a JSON object is refused with the file and line, never skipped or half-read."""
     out = []
     if not path.exists():
         return out
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            if not line.endswith("\n"):
-                break  # torn tail from a kill: not a finished record
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise StoreError(f"{path}: line {lineno} is not valid JSON ({e}); "
-                                 "the run folder is corrupt: restore it or move that line out") from None
+    with open(path, encoding="utf-8", errors="strict") as fh:
+        try:
+            for lineno, line in enumerate(fh, 1):
+                if not line.strip():
+                    continue
+                if not line.endswith("\n"):
+                    break  # torn tail from a kill: not a finished record
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError as e:
+                    raise StoreError(f"{path}: line {lineno} is not valid JSON ({e}); "
+                                     "the run folder is corrupt: restore it or move that line out") from None
+                if not isinstance(rec, dict):
+                    raise StoreError(f"{path}: line {lineno} is not a JSON object (got {type(rec).__name__}); "
+                                     "the run folder is corrupt: restore it or move that line out")
+                out.append((lineno, rec))
+        except UnicodeDecodeError as e:
+            raise StoreError(f"{path}: not UTF-8 text after line {len(out)} ({e.reason}); "
+                             "the run folder is corrupt: restore it") from None
     return out
+
+
+def read_manifest(path: Path) -> dict:
+    """A run's manifest.json; a corrupt one is refused with its path."""
+    try:
+        obj = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise StoreError(f"{path}: not a valid manifest ({e}); restore it from git or start another --out") from None
+    if not isinstance(obj, dict):
+        raise StoreError(f"{path}: not a valid manifest (a JSON object expected, got {type(obj).__name__})")
+    return obj
+
+
+def _write_error(path: Path, e: OSError, what: str) -> StoreError:
+    """An OSError writing the run folder, as the error the CLI prints (what already is logged is kept)."""
+    why = e.strerror or str(e)
+    hint = {28: "free space on that disk, then run the same command again",
+            30: "the folder is on a read-only file system: pass another --out"}.get(e.errno, "fix that, then rerun")
+    return StoreError(f"{path}: cannot {what} ({why}); {hint} -- every unit already logged is kept")
 
 
 class RunStore:
@@ -121,18 +154,31 @@ class RunStore:
         run (its suite file edited to add methods, tasks or seeds, same suite, version and profile): allowed
         only when every unit already logged is one of them; the old manifest is kept in manifests.jsonl."""
         store = cls(root)
-        store.root.mkdir(parents=True, exist_ok=True)
+        try:
+            store.root.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise _write_error(store.root, e, "create the run folder") from None
         store._lock()
+        try:
+            return store._open(manifest, invocation, extend)
+        except OSError as e:
+            store.close()
+            raise _write_error(store.root, e, "write the run folder") from None
+        except BaseException:
+            store.close()
+            raise
+
+    def _open(self, manifest: dict, invocation: dict, extend: set[str] | None) -> "RunStore":
+        store = self
         path = store.root / MANIFEST
         extended, dropped = None, 0
         if path.exists():
-            old = json.loads(path.read_text())
+            old = read_manifest(path)
             diff = {k: (old.get(k), manifest.get(k)) for k in IDENTITY_KEYS if old.get(k) != manifest.get(k)}
             if diff and extend is not None and set(diff) <= EXTENDABLE:
                 dropped = _repair_torn_tail(store.root / EPISODES)
                 extended = store._check_extension(old, extend)
             elif diff:
-                store.close()
                 said = "; ".join(f"{k}: folder has {a!r}, command asks {b!r}" for k, (a, b) in diff.items())
                 hint = (" (--extend grows a run only within one suite name, version and profile)"
                         if extend is not None else
@@ -160,35 +206,52 @@ class RunStore:
         stray = sorted(set(self._done) - unit_ids)
         self._done = {}
         if stray:
-            self.close()
             raise StoreError(f"{self.root}: --extend refused: {len(stray)} logged unit(s) are not in the new plan "
                              f"(e.g. {stray[0]}); the edit changed what they are, not only added units. "
                              "Pass another --out")
         return old
 
     def _lock(self) -> None:
-        self._lock_fh = open(self.root / ".lock", "a+")
+        """An exclusive lock on the folder, held until close; the lock file names its owner's pid."""
+        path = self.root / ".lock"
+        try:
+            self._lock_fh = open(path, "a+")
+        except OSError as e:
+            raise _write_error(path, e, "lock the run folder") from None
         try:
             fcntl.flock(self._lock_fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            self._lock_fh.seek(0)
+            owner = self._lock_fh.read().strip() or "unknown"
             self._lock_fh.close()
-            raise StoreError(f"{self.root} is being written by another harness process; "
+            self._lock_fh = None
+            raise StoreError(f"{self.root} is being written by another harness process (pid {owner}); "
                              "wait for it to finish or use another --out") from None
+        try:
+            self._lock_fh.seek(0)
+            self._lock_fh.truncate()
+            self._lock_fh.write(f"{os.getpid()}\n")
+            self._lock_fh.flush()
+        except OSError as e:
+            self.close()
+            raise _write_error(path, e, "lock the run folder") from None
 
     def _load_done(self) -> None:
         path = self.root / EPISODES
-        for lineno, rec in enumerate(read_jsonl(path), 1):
+        manifest = self.manifest if (self.root / MANIFEST).exists() else {}
+        for lineno, rec in read_jsonl_lines(path):
             uid = rec.get("unit_id")
             if not isinstance(uid, str):
                 raise StoreError(f"{path}: line {lineno} has no unit_id")
             if uid in self._done:
                 raise StoreError(f"{path}: line {lineno} repeats unit {uid}; the log was edited by hand")
+            _check_belongs(path, lineno, rec, manifest)
             self._done[uid] = rec
 
     # -- use -------------------------------------------------------------------------------
     @property
     def manifest(self) -> dict:
-        return json.loads((self.root / MANIFEST).read_text())
+        return read_manifest(self.root / MANIFEST)
 
     def done_ids(self) -> set[str]:
         return set(self._done)
@@ -200,27 +263,52 @@ class RunStore:
         uid = record["unit_id"]
         if uid in self._done:
             raise StoreError(f"unit {uid} is already logged in {self.root / EPISODES}")
-        _fsync_write_line(self._episodes_fh, record)
+        if self._episodes_fh is None:
+            raise StoreError(f"{self.root / EPISODES}: closed after a failed write; run the same command again")
+        try:
+            _fsync_write_line(self._episodes_fh, record)
+        except OSError as e:
+            self._drop_episodes_fh()
+            raise _write_error(self.root / EPISODES, e, f"log unit {uid}") from None
         self._done[uid] = record
 
+    def _drop_episodes_fh(self) -> None:
+        """After a failed write: close the file under its buffer, so closing cannot add part of a line (a
+        part already on disk is a torn tail, cut on the next open)."""
+        fh, self._episodes_fh = self._episodes_fh, None
+        os.close(fh.fileno())
+        try:
+            fh.close()
+        except OSError:  # the buffer's flush onto the closed descriptor: what was to be dropped
+            pass
+
     def log_error(self, record: dict) -> None:
-        with open(self.root / ERRORS, "a") as fh:
-            _fsync_write_line(fh, {**record, "time": time.time()})
+        self._append_to(ERRORS, {**record, "time": time.time()}, "log an error")
 
     def log_training(self, record: dict) -> None:
         """A finished training unit's provenance (its trained.json less timings): the training set, the
         corpus and the cached parts by name, so a committed run names them without its checkpoints."""
-        with open(self.root / TRAININGS, "a") as fh:
-            _fsync_write_line(fh, {**record, "time": time.time()})
+        self._append_to(TRAININGS, {**record, "time": time.time()}, "log a training unit")
+
+    def _append_to(self, name: str, record: dict, what: str) -> None:
+        try:
+            with open(self.root / name, "a") as fh:
+                _fsync_write_line(fh, record)
+        except OSError as e:
+            raise _write_error(self.root / name, e, what) from None
 
     def close(self) -> None:
-        if self._episodes_fh:
-            self._episodes_fh.close()
-            self._episodes_fh = None
-        if self._lock_fh:
-            fcntl.flock(self._lock_fh, fcntl.LOCK_UN)
-            self._lock_fh.close()
-            self._lock_fh = None
+        try:
+            if self._episodes_fh:
+                fh, self._episodes_fh = self._episodes_fh, None
+                fh.close()
+        finally:
+            if self._lock_fh:
+                fh, self._lock_fh = self._lock_fh, None
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_UN)
+                finally:
+                    fh.close()
 
     def __enter__(self) -> "RunStore":
         return self
@@ -229,27 +317,39 @@ class RunStore:
         self.close()
 
 
-def validate_records(path: Path, records: Iterable[dict]) -> list[dict]:
-    """Check the columns every table relies on; name the file and line of the first bad one."""
+def validate_records(path: Path, records: Iterable, manifest: dict | None = None) -> list[dict]:
+    """Check the columns every table relies on, and (given the folder's manifest) that each record is of
+    its run; name the file and line of the first bad one. `records`: dicts (named by their place, "record
+    N"), or read_jsonl_lines' (line number, dict) pairs (named "line N")."""
     seen: dict[str, int] = {}
     out = []
-    for lineno, rec in enumerate(records, 1):
+    for i, item in enumerate(records, 1):
+        lineno, rec = item if isinstance(item, tuple) else (i, item)
+        where = f"line {lineno}" if isinstance(item, tuple) else f"record {lineno}"
         for col, typ in REQUIRED_COLUMNS.items():
             if col not in rec:
-                raise StoreError(f"{path}: record {lineno} has no '{col}' column")
+                raise StoreError(f"{path}: {where} has no '{col}' column")
             val = rec[col]
             ok = isinstance(val, bool) if typ is bool else (isinstance(val, typ) and not isinstance(val, bool))
             if col == "success" and val is None and (rec.get("capability") == "world_model"
                                                      or rec.get("regime") == "replay"):
                 ok = True  # a generated 4D rollout, or a chunk scored on a recording: scores, no success
             if not ok:
-                raise StoreError(f"{path}: record {lineno}: '{col}' should be {typ.__name__}, got {val!r}")
+                raise StoreError(f"{path}: {where}: '{col}' should be {typ.__name__}, got {val!r}")
         if rec["unit_id"] in seen:
-            raise StoreError(f"{path}: record {lineno} repeats unit {rec['unit_id']} "
-                             f"(first at record {seen[rec['unit_id']]})")
-        seen[rec["unit_id"]] = lineno
+            raise StoreError(f"{path}: {where} repeats unit {rec['unit_id']} (first at {seen[rec['unit_id']]})")
+        _check_belongs(path, lineno, rec, manifest or {})
+        seen[rec["unit_id"]] = where
         out.append(rec)
     return out
+
+
+def _check_belongs(path: Path, lineno: int, rec: dict, manifest: dict) -> None:
+    """A record of another suite or profile than the folder's manifest (pasted in by hand) is refused."""
+    for key in ("suite", "suite_version", "profile"):
+        if key in manifest and key in rec and rec[key] != manifest[key]:
+            raise StoreError(f"{path}: line {lineno} is a record of {key} {rec[key]!r}, but this run folder's "
+                             f"manifest says {manifest[key]!r}; the log was edited by hand: move that line out")
 
 
 def load_runs(paths: Iterable[Path]):
@@ -262,7 +362,8 @@ def load_runs(paths: Iterable[Path]):
         ep = p / EPISODES
         if not ep.exists():
             raise StoreError(f"{p}: no {EPISODES}; is this a run folder (results/runs/<run_id>)?")
-        recs = validate_records(ep, read_jsonl(ep))
+        manifest = read_manifest(p / MANIFEST) if (p / MANIFEST).is_file() else None
+        recs = validate_records(ep, read_jsonl_lines(ep), manifest)
         df = pd.json_normalize(recs) if recs else pd.DataFrame(columns=list(REQUIRED_COLUMNS))
         df.insert(0, "run_id", p.name)
         frames.append(df)

@@ -13,15 +13,20 @@ import yaml
 from harness.core.api import CAPABILITIES
 from harness.core.errors import ConfigError
 from harness.episode_metrics import EPISODE_METRICS
+from harness.paths import data_path
 
 PROFILES = ("ci", "demo", "small", "paper")  # demo: `make demo`, a ci-sized look at a suite
 # The training scope (docs/protocol.md): what each stage trains on. `train_on` "per-task" (each task
 # on its own demos) or task names / groups (one fit on all of them, evaluated on every task); `pretrain`
 # a corpus (harness/corpora/*.yaml, or a path to one) the 4D backbone is pretrained on first.
 SCOPE_KEYS = {"train_on", "pretrain", "corpus_clips", "post_train_steps"}
+# How a unit is run, not what it is (never in a unit's id): `episode_timeout_s`, a unit's wall-clock limit
+# (past it the episode fails with `sim_hang`); `retries`, how often a unit whose run raised in the
+# harness's own code is tried again before it is left pending (harness/executors.py).
+LIMIT_KEYS = {"episode_timeout_s", "retries"}
 TOP_KEYS = {"name", "version", "description", "capability", "tasks", "regimes", "methods", "episodes",
-            "seeds", "profiles", "default_profile", "image_size", "metrics", "replay_data"} | SCOPE_KEYS
-PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size", "replay_data"} | SCOPE_KEYS
+            "seeds", "profiles", "default_profile", "image_size", "metrics", "replay_data"} | SCOPE_KEYS | LIMIT_KEYS
+PROFILE_KEYS = {"tasks", "regimes", "episodes", "demos", "model", "image_size", "replay_data"} | SCOPE_KEYS | LIMIT_KEYS
 PER_TASK = "per-task"
 METHOD_KEYS = {"method", "label", "config", "variant"}
 SEED_KEYS = {"train_start", "test_start"}
@@ -59,6 +64,7 @@ class SuiteSpec:
     default_profile: str
     metrics: tuple[str, ...] = ()  # per-episode metrics the harness computes (harness/episode_metrics.py)
     scope: dict[str, Any] = field(default_factory=dict)  # the top level's SCOPE_KEYS, as written
+    limits: dict[str, Any] = field(default_factory=dict)  # the top level's LIMIT_KEYS, as written
 
 
 @dataclass(frozen=True)
@@ -83,6 +89,8 @@ class ResolvedSuite:
     # The `replay` regime's recordings of a task where they are not the harness's own (harness/replay.py):
     # task -> a LeRobot v3 folder (relative paths: from the suite file's folder).
     replay_data: dict[str, str] = field(default_factory=dict)
+    episode_timeout_s: float | None = None  # a unit's wall-clock limit (None: none)
+    retries: int = 0  # tries again of a unit whose run raised in the harness's own code
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -133,6 +141,11 @@ class _Checker:
         if len(set(obj)) != len(obj):
             raise self.fail(where, "names without repeats", obj)
         return tuple(obj)
+
+    def pos_number(self, where: str, obj: Any) -> float:
+        if isinstance(obj, bool) or not isinstance(obj, (int, float)) or not obj > 0 or obj == float("inf"):
+            raise self.fail(where, "a positive number of seconds", obj)
+        return float(obj)
 
     def image_size(self, where: str, obj: Any) -> tuple[int, int]:
         if (not isinstance(obj, list) or len(obj) != 2
@@ -216,7 +229,8 @@ def load_suite(path: Path) -> SuiteSpec:
         regimes=c.str_list("regimes", raw.get("regimes", ["id"])),
         methods=tuple(methods), episodes=c.pos_int("episodes", raw.get("episodes", 10)), seeds=seeds,
         image_size=c.image_size("image_size", raw.get("image_size", [128, 128])),
-        profiles=profiles, default_profile=default_profile, metrics=metrics, scope=scope)
+        profiles=profiles, default_profile=default_profile, metrics=metrics, scope=scope,
+        limits={k: raw[k] for k in LIMIT_KEYS if k in raw})
     for pname in profiles or [None]:  # fail on a bad profile (or scope) now, not when someone first runs it
         resolve(spec, pname)
     return spec
@@ -246,7 +260,7 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         image_size=c.image_size(f"{where}.image_size", prof["image_size"]) if "image_size" in prof
         else spec.image_size,
         replay_data=_replay_data(c, spec, prof, where),
-        **_scope(c, spec, prof, where))
+        **_limits(c, spec, prof, where), **_scope(c, spec, prof, where))
     s = spec.seeds
     train = range(s.train_start, s.train_start + (resolved.demos or 0))
     test = range(s.test_start, s.test_start + resolved.episodes)
@@ -254,6 +268,17 @@ def resolve(spec: SuiteSpec, profile: str | None) -> ResolvedSuite:
         raise ConfigError(f"{spec.path}: profile {profile!r}: train seeds {train.start}..{train.stop - 1} "
                           f"overlap test seeds {test.start}..{test.stop - 1}; move seeds.test_start")
     return resolved
+
+
+def _limits(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict[str, Any]:
+    """`episode_timeout_s` and `retries`, the profile's over the top level's."""
+    out = {}
+    for key, check in (("episode_timeout_s", c.pos_number), ("retries", c.nonneg_int)):
+        if key in prof:
+            out[key] = check(f"{where}.{key}", prof[key])
+        elif key in spec.limits:
+            out[key] = check(key, spec.limits[key])
+    return out
 
 
 def _replay_data(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict[str, str]:
@@ -265,7 +290,7 @@ def _replay_data(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict[s
     for task, folder in raw.items():
         if not isinstance(folder, str) or not folder:
             raise c.fail(f"{key}.{task}", "the path of a LeRobot v3 folder", folder)
-        path = Path(folder) if Path(folder).is_absolute() else spec.path.parent / folder
+        path = data_path(folder, spec.path.parent, spec.path, f"{key}.{task}")
         if not (path / "meta" / "info.json").is_file():
             raise ConfigError(f"{spec.path}: field '{key}.{task}': {path} is not a LeRobot v3 folder (no "
                               "meta/info.json); record one with `harness demos` or convert a lab's recordings")
@@ -288,6 +313,8 @@ def _scope(c: _Checker, spec: SuiteSpec, prof: dict, where: str) -> dict:
     if pretrain is not None:
         if not isinstance(pretrain, str) or not pretrain:
             raise c.fail(at("pretrain"), "a corpus name (e.g. corpus/sim-pretrain) or a corpus YAML path", pretrain)
+        if Path(pretrain).suffix in (".yaml", ".yml"):  # a path (as given: read from the working folder)
+            data_path(pretrain, Path.cwd(), spec.path, at("pretrain"))
         out["pretrain"] = pretrain
     for key in ("corpus_clips", "post_train_steps"):
         if key in merged:

@@ -90,6 +90,10 @@ class EvalUnit:
     # gen4d with an I3D (`--i3d` / HARNESS_I3D): {"model": the TorchScript file, "out": where the unit's
     # features go}; FVD is computed per cell from them (harness/gen4d.fvd_cells). Not in the id.
     i3d: dict | None = None
+    # How it is run, not what it is (the suite's LIMIT_KEYS; not in the id): its wall-clock limit (None: none)
+    # and how often a run that raised in the harness's own code is tried again.
+    timeout_s: float | None = None
+    retries: int = 0
 
     @property
     def train_key(self) -> str | None:
@@ -162,7 +166,8 @@ def expand(resolved: ResolvedSuite, methods: dict[str, type], tasks: dict[str, t
                         simulator=tcls.simulator, regime=regime, seed=seed, episode=i,
                         image_size=resolved.image_size, train_seeds=train_seeds, method_version=mversion,
                         identity=extra, metrics=resolved.metrics, train_set=tset,
-                        capability=resolved.spec.capability))
+                        capability=resolved.spec.capability, timeout_s=resolved.episode_timeout_s,
+                        retries=resolved.retries))
     ids = [u.unit_id for u in units]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{resolved.spec.path}: two method entries have the same method and config, "

@@ -31,7 +31,8 @@ import numpy as np
 from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, CameraSpec, DemoSet
 from harness.core.errors import HarnessError
 from harness.core.geometry import depth_to_xyz
-from tasks.importers import AV_REQUIREMENT, LeRobotV3, downsample_indices, video_info  # noqa: F401  (re-exported)
+from tasks.importers import (  # noqa: F401  (AV_REQUIREMENT, video_info re-exported)
+    AV_REQUIREMENT, LeRobotV3, downsample_indices, inside_dataset, video_info)
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -397,7 +398,8 @@ def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES, in
         sel = np.asarray(indices, int)
         out = {k: (v[sel] if isinstance(v, np.ndarray) else v) for k, v in out.items()}
         out["indices"] = sel
-    geo = np.load(Path(root) / ds.info["pointaction"]["geometry_path"].format(episode_index=episode))
+    rel = str(ds.info["pointaction"]["geometry_path"]).format(episode_index=episode)
+    geo = np.load(inside_dataset(Path(root), rel, "pointaction.geometry_path", ds.info_path))
     sel = out["indices"]
     out.update(depth=geo["depth"][sel], robot_mask=geo["robot_mask"][sel], intrinsics=geo["intrinsics"][sel],
                cam2world=geo["cam2world"][sel])

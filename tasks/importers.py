@@ -222,6 +222,16 @@ def read_video_frames(path: Path, times, fps: float) -> np.ndarray:
         return v.frames_at(times, fps)
 
 
+def inside_dataset(root: Path, rel: str, field: str, info_path: Path) -> Path:
+    """`rel` (filled from an info.json template) as a file of the dataset at `root`; refused when it is
+    absolute or climbs out (a dataset from elsewhere must not make the harness read other files)."""
+    path = Path(root) / rel
+    if Path(rel).is_absolute() or not path.resolve().is_relative_to(Path(root).resolve()):
+        raise HarnessError(f"{info_path}: {field} {rel!r} leads outside the dataset folder {root}; a template "
+                           "names files below it (data/..., videos/...)")
+    return path
+
+
 class LeRobotV3:
     """A LeRobot v3 dataset folder, read through its own meta/info.json path templates: several files
     per chunk, several episodes per file, videos in any codec PyAV decodes (see the module doc)."""
@@ -287,7 +297,7 @@ class LeRobotV3:
         except (KeyError, IndexError, ValueError) as e:
             raise HarnessError(f"{self.info_path}: {template_field} {template!r} cannot be filled ({e!r}); a v3 "
                                f"template takes chunk_index, file_index{' and video_key' if extra else ''}") from None
-        path = self.root / rel
+        path = inside_dataset(self.root, rel, template_field, self.info_path)
         if not path.is_file():
             raise HarnessError(
                 f"{path}: no such file; {self.info_path.name}'s {template_field} {template!r} names it for episode "

@@ -354,6 +354,6 @@ profiles:
     records = [json.loads(line) for line in (tmp_path / "run" / "episodes.jsonl").read_text().splitlines()]
     assert len(records) == 2 and not any(r["success"] for r in records)
     for r in records:
-        assert r["failure"].startswith("remote: openpi-remote: connection refused to ws://127.0.0.1:")
-        assert "(2 tries)" in r["failure"] and r["steps"] == 0
+        assert r["failure"] == "remote_error" and r["steps"] == 0
+        assert r["fault"].startswith("openpi-remote: connection refused to ws://127.0.0.1:") and "(2 tries)" in r["fault"]
     assert run(opts).ran == 0

@@ -29,3 +29,28 @@ class RemotePolicyError(HarnessError):
     def __init__(self, reason: str, detail: str = "") -> None:
         super().__init__(reason + (f"\n{detail}" if detail else ""))
         self.reason, self.detail = reason, detail
+
+
+# Why an episode failed for a fault rather than for running out of time ("timeout": the horizon reached).
+FAULT_REASONS = ("sim_crash", "sim_hang", "nan_obs", "bad_action", "policy_error", "worker_died", "remote_error")
+
+
+class EpisodeFault(HarnessError):
+    """An episode that could not go on: its simulator raised or hung, an observation held NaN, the policy
+    raised or returned something the task cannot execute, its worker died. `reason` is one of
+    FAULT_REASONS (the record's `failure`); `detail` says what happened. The runner logs the episode as
+    failed with both, and the run goes on with the other units."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        if reason not in FAULT_REASONS:
+            raise ValueError(f"fault reason {reason!r}: one of {', '.join(FAULT_REASONS)}")
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason, self.detail = reason, detail
+
+
+class EpisodeTimeout(EpisodeFault):
+    """The episode ran past its wall-clock limit (the suite's `episode_timeout_s`)."""
+
+    def __init__(self, limit_s: float) -> None:
+        super().__init__("sim_hang", f"the episode ran past its wall-clock limit of {limit_s:g} s")
+        self.limit_s = limit_s
