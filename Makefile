@@ -22,10 +22,12 @@ test-slow: setup
 doctor: setup
 	$(HARNESS) doctor
 
-# The ci runs against their references, then the mutation tests that need their trained parts (cached).
+# The ci runs against their references, then the mutation tests that need their trained parts (cached),
+# and the simulation ci run under injected faults and a SIGKILL (tests/test_fault_run.py, on the same parts).
 regression: setup
 	$(HARNESS) regression
-	$(VENV)/bin/python -m pytest -m regression -q -p no:cacheprovider tests/test_mutation.py tests/test_protocol.py
+	$(VENV)/bin/python -m pytest -m regression -q -p no:cacheprovider tests/test_mutation.py tests/test_protocol.py \
+		tests/test_fault_run.py
 
 tables: setup
 	$(HARNESS) tables --source paper

@@ -219,3 +219,14 @@ def _identity(unit: EvalUnit) -> dict:
 
 # Fields that differ between two runs of the same unit (everything else must be identical).
 TIMING_FIELDS = frozenset({"wall_s", "timings", "finished_at", "worker"})
+
+
+def without_timings(record: dict) -> dict:
+    """A record as two runs of its unit must give it (tests/test_determinism.py): TIMING_FIELDS dropped, and
+    of a policy's `policy_info` its seconds (keys ending `_s`) and cache hits (keys starting `cached`),
+    which say how long the numbers took and whether a cache held them, not what they are."""
+    out = {k: v for k, v in record.items() if k not in TIMING_FIELDS}
+    if isinstance(out.get("policy_info"), dict):
+        out["policy_info"] = {k: v for k, v in out["policy_info"].items()
+                              if not (k.endswith("_s") or k.startswith("cached"))}
+    return out

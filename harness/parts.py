@@ -6,8 +6,9 @@ variants, workers and runs share, each built once.
 A folder is built under a temporary name and renamed into place, so an interrupted build leaves
 nothing reusable and nothing depends on which worker made it. It holds the SHA-256 of each of its files
 (CHECKSUMS), checked whenever the folder is handed out: a part changed on disk after it was built is
-moved aside and built again, never loaded. Parallel workers that need the same
-part at once take an exclusive lock beside it: the second waits and reuses the first one's folder.
+moved aside and built again, never loaded (a cache its user keeps inside it, UNSEALED, is not sealed).
+Parallel workers that need the same part at once take an exclusive lock beside it: the second waits
+and reuses the first one's folder.
 """
 
 from __future__ import annotations
@@ -50,11 +51,20 @@ def parts_busy_raise():
 
 
 CHECKSUMS = ".sha256.json"  # in each part's folder: {relative path: sha256} of every other file
+# Subfolders a part's user writes into after the build, outside its checksums: PointAction's cache of
+# generated rollouts in its world model's folder (methods/pointaction/method.py, `rollout_cache`), keyed
+# by what generated them. Sealed, the first evaluation's rollouts made the part "changed on disk", and
+# every later run moved the trained world model aside and trained it again.
+UNSEALED = ("rollouts",)
+
+
+def _sealed(rel: Path) -> bool:
+    return rel.name != CHECKSUMS and not (len(rel.parts) > 1 and rel.parts[0] in UNSEALED)
 
 
 def _digests(folder: Path) -> dict[str, str]:
     out = {}
-    for f in sorted(p for p in folder.rglob("*") if p.is_file() and p.name != CHECKSUMS):
+    for f in sorted(p for p in folder.rglob("*") if p.is_file() and _sealed(p.relative_to(folder))):
         h = hashlib.sha256()
         with open(f, "rb") as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
@@ -78,6 +88,9 @@ def changed_files(folder: Path) -> list[str]:
         want = json.loads(sums.read_text())
     except ValueError:
         return [CHECKSUMS]
+    if not isinstance(want, dict):
+        return [CHECKSUMS]
+    want = {k: v for k, v in want.items() if _sealed(Path(k))}  # sums sealed before UNSEALED existed
     got = _digests(folder)
     return sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
 

@@ -70,6 +70,23 @@ def gpu_info() -> list[str]:
     return [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())]
 
 
+def determinism() -> dict:
+    """The settings that decide whether a rerun gives the same numbers (docs/reliability.md): on CPU a run
+    is bit-identical at a fixed thread count; on a GPU, atomics in cuDNN / cuBLAS kernels, TF32 matmuls
+    and autotuned algorithms can change the last digits unless these say otherwise."""
+    import torch
+
+    out = {"torch_threads": torch.get_num_threads(),
+           "deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
+           "cudnn_deterministic": bool(torch.backends.cudnn.deterministic),
+           "cudnn_benchmark": bool(torch.backends.cudnn.benchmark)}
+    if torch.cuda.is_available():
+        out.update(cuda=torch.version.cuda, cudnn=torch.backends.cudnn.version(),
+                   tf32_matmul=bool(torch.backends.cuda.matmul.allow_tf32),
+                   tf32_cudnn=bool(torch.backends.cudnn.allow_tf32))
+    return out
+
+
 def collect() -> dict:
     return {
         "git": git_state(),
@@ -80,9 +97,10 @@ def collect() -> dict:
         "cpus": os.cpu_count(),
         "cpu": cpu_info(),
         "gpus": gpu_info(),
+        "determinism": determinism(),
         "host": socket.gethostname(),
         "env": {k: os.environ[k] for k in ("MUJOCO_GL", "OMP_NUM_THREADS", "LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES",
-                                           "POINTACTION_DEVICE")
+                                           "POINTACTION_DEVICE", "CUBLAS_WORKSPACE_CONFIG", "PYTHONHASHSEED")
                 if k in os.environ},
     }
 

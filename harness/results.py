@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness.core.errors import HarnessError, StoreError
-from harness.store import EPISODES, MANIFEST, load_runs, read_jsonl, read_jsonl_lines
+from harness.store import EPISODES, MANIFEST, load_runs, read_jsonl, read_jsonl_lines, read_manifest
 
 PAPER_DIR = Path("results/paper")
 RUNS_DIR = Path("results/runs")
@@ -127,9 +127,13 @@ def latest_runs(results_dir: Path = RUNS_DIR) -> list[Path]:
         m = d / MANIFEST
         if not m.is_file() or not (d / EPISODES).is_file():
             continue
-        man = json.loads(m.read_text())
+        man = read_manifest(m)
         key = (man.get("suite"), man.get("profile"))
-        created = float(man.get("created", 0))
+        created = man.get("created", 0)
+        if (not all(isinstance(k, str) for k in key) or isinstance(created, bool)
+                or not isinstance(created, (int, float))):
+            raise StoreError(f"{m}: 'suite' and 'profile' should be names and 'created' a time in seconds, got "
+                             f"{key[0]!r:.60}, {key[1]!r:.60}, {created!r:.60}; restore the manifest from git")
         if key not in best or created > best[key][0]:
             best[key] = (created, d)
     return [p for _, p in sorted(best.values(), key=lambda x: str(x[1]))]
@@ -143,7 +147,7 @@ def load_source(source: str, results_dir: Path = RUNS_DIR, paper_dir: Path = PAP
         path = Path(paper_dir) / CELLS
         if not path.is_file():
             raise HarnessError(f"no paper results set at {path}")
-        manifest = json.loads((Path(paper_dir) / MANIFEST).read_text())
+        manifest = read_manifest(Path(paper_dir) / MANIFEST)
         return ResultSet("paper", "paper", pd.DataFrame(read_cells_file(path)), [manifest])
     if source == "latest":
         dirs = latest_runs(results_dir)
@@ -164,4 +168,4 @@ def load_source(source: str, results_dir: Path = RUNS_DIR, paper_dir: Path = PAP
 
 
 def _manifest(d: Path) -> dict:
-    return json.loads((Path(d) / MANIFEST).read_text())
+    return read_manifest(Path(d) / MANIFEST)

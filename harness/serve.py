@@ -256,13 +256,18 @@ class PolicyServer:
             got["xyz"] = depth_to_xyz(got["depth"], cam).astype(np.float32)  # as the tasks make it
         obs = Observation(proprio=got.pop("proprio"), instruction=got.pop("instruction", s.instruction),
                           camera=cam, **got)
-        return obs, bool(req.get(RESET_KEY, False))
+        reset = req.get(RESET_KEY, False)
+        if not isinstance(reset, bool):
+            raise BadRequest(f"{RESET_KEY!r} is a {type(reset).__name__}; send true to start a fresh episode, or false")
+        return obs, reset
 
 
 # Each field's dtype and shape, (None: any length) -- what an Observation holds.
 _SHAPES = {"proprio": (np.float32, (None,)), "rgb": (np.uint8, (None, None, 3)), "depth": (np.float32, (None, None)),
            "xyz": (np.float32, (None, None, 3)), "robot_mask": (bool, (None, None)),
            "camera.intrinsics": (np.float64, (3, 3)), "camera.cam2world": (np.float64, (4, 4))}
+
+_FINITE = ("proprio", "camera.intrinsics", "camera.cam2world")
 
 
 def _field(name: str, key: str, value: Any) -> Any:
@@ -272,7 +277,10 @@ def _field(name: str, key: str, value: Any) -> Any:
         return value
     dtype, shape = _SHAPES[name]
     if isinstance(value, list):
-        value = np.asarray(value)
+        try:
+            value = np.asarray(value)
+        except (ValueError, TypeError):  # ragged nesting: [0.0, []]
+            raise BadRequest(f"{key!r} ({name}) is a ragged list, not an array of numbers") from None
     if not isinstance(value, np.ndarray) or value.dtype.kind not in "fiub":
         raise BadRequest(f"{key!r} ({name}) is a {type(value).__name__}, not a numeric array")
     if value.ndim != len(shape) or any(n is not None and n != m for n, m in zip(shape, value.shape)):
@@ -280,6 +288,9 @@ def _field(name: str, key: str, value: Any) -> Any:
         raise BadRequest(f"{key!r} ({name}) has shape {value.shape}; expected {want}")
     if name == "rgb" and value.dtype != np.uint8:
         raise BadRequest(f"{key!r} (rgb) is {value.dtype}; send uint8 images")
+    # xyz and depth may hold NaN where a pixel has no point; the state and the cameras may not
+    if name in _FINITE and not np.isfinite(value).all():
+        raise BadRequest(f"{key!r} ({name}) holds NaN or infinite values")
     return np.array(value, dtype=dtype)  # a writable copy: the wire's arrays are read-only views
 
 

@@ -105,8 +105,11 @@ def read_jsonl_lines(path: Path) -> list[tuple[int, dict]]:
                     break  # torn tail from a kill: not a finished record
                 try:
                     rec = json.loads(line)
-                except json.JSONDecodeError as e:
+                except ValueError as e:  # JSONDecodeError, or an integer of more than 4,300 digits
                     raise StoreError(f"{path}: line {lineno} is not valid JSON ({e}); "
+                                     "the run folder is corrupt: restore it or move that line out") from None
+                except RecursionError:  # json's decoder recurses once per [ or {
+                    raise StoreError(f"{path}: line {lineno} is nested too deeply to be a record; "
                                      "the run folder is corrupt: restore it or move that line out") from None
                 if not isinstance(rec, dict):
                     raise StoreError(f"{path}: line {lineno} is not a JSON object (got {type(rec).__name__}); "
@@ -122,8 +125,11 @@ def read_manifest(path: Path) -> dict:
     """A run's manifest.json; a corrupt one is refused with its path."""
     try:
         obj = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as e:
-        raise StoreError(f"{path}: not a valid manifest ({e}); restore it from git or start another --out") from None
+    except OSError as e:
+        raise StoreError(f"{path}: cannot read the manifest ({e.strerror or e})") from None
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:
+        why = "nested too deeply" if isinstance(e, RecursionError) else str(e)
+        raise StoreError(f"{path}: not a valid manifest ({why}); restore it from git or start another --out") from None
     if not isinstance(obj, dict):
         raise StoreError(f"{path}: not a valid manifest (a JSON object expected, got {type(obj).__name__})")
     return obj
@@ -336,12 +342,31 @@ def validate_records(path: Path, records: Iterable, manifest: dict | None = None
                 ok = True  # a generated 4D rollout, or a chunk scored on a recording: scores, no success
             if not ok:
                 raise StoreError(f"{path}: {where}: '{col}' should be {typ.__name__}, got {val!r}")
+        _check_metrics(path, where, rec.get("metrics"))
         if rec["unit_id"] in seen:
             raise StoreError(f"{path}: {where} repeats unit {rec['unit_id']} (first at {seen[rec['unit_id']]})")
         _check_belongs(path, lineno, rec, manifest or {})
         seen[rec["unit_id"]] = where
         out.append(rec)
     return out
+
+
+def _check_metrics(path: Path, where: str, metrics) -> None:
+    """`metrics` is a mapping of names to numbers (null where a score is missing): tables average them."""
+    if metrics is None:
+        return
+    if not isinstance(metrics, dict):
+        raise StoreError(f"{path}: {where}: 'metrics' should be a mapping of names to numbers, got "
+                         f"{type(metrics).__name__}")
+    for name, val in metrics.items():
+        if val is not None and (isinstance(val, bool) or not isinstance(val, (int, float))):
+            raise StoreError(f"{path}: {where}: metric {name!r} should be a number or null, got "
+                             f"{_short(val)}; the log was edited by hand: restore that line")
+
+
+def _short(val) -> str:
+    text = repr(val)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _check_belongs(path: Path, lineno: int, rec: dict, manifest: dict) -> None:

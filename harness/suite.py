@@ -4,6 +4,7 @@ seeds and profiles. Loading validates every field and names the file and field o
 from __future__ import annotations
 
 import hashlib
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -103,14 +104,24 @@ class ResolvedSuite:
         return [self.spec.seeds.train_start + i for i in range(self.demos or 0)]
 
 
+# a bad value is quoted in the error, abridged: YAML aliases can make a 1 KB file a structure of millions of items
+_SHORT = reprlib.Repr()  # keyword arguments need Python 3.12
+_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = 3, 8, 8, 120, 120
+
+
 class _Checker:
     def __init__(self, path: Path) -> None:
         self.path = path
 
     def fail(self, where: str, expected: str, got: Any) -> ConfigError:
-        return ConfigError(f"{self.path}: field '{where}': expected {expected}, got {got!r}")
+        return ConfigError(f"{self.path}: field '{where}': expected {expected}, got {_SHORT.repr(got)}")
 
     def keys(self, where: str, obj: dict, allowed: set[str]) -> None:
+        # YAML allows keys of any type ("? [1]", "1: x"): name them before sorting, which needs strings
+        odd = [k for k in obj if not isinstance(k, str)]
+        if odd:
+            raise ConfigError(f"{self.path}: field name(s) in {where or 'the top level'} must be strings, got "
+                              f"{', '.join(repr(k) for k in odd[:5])}; allowed: {', '.join(sorted(allowed))}")
         extra = sorted(set(obj) - allowed)
         if extra:
             import difflib
@@ -156,11 +167,17 @@ class _Checker:
 
 def load_suite(path: Path) -> SuiteSpec:
     path = Path(path)
-    raw_bytes = path.read_bytes()
+    try:
+        raw_bytes = path.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read the suite file ({e.strerror or e}); give the path of a suite YAML "
+                          "or a built-in suite's name") from None
     try:
         raw = yaml.safe_load(raw_bytes)
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    except RecursionError:  # PyYAML's parser recurses once per nesting level
+        raise ConfigError(f"{path}: nested too deeply to be a suite file (hundreds of levels of [ or {{)") from None
     c = _Checker(path)
     raw = c.mapping("", raw)
     c.keys("", raw, TOP_KEYS)
@@ -172,7 +189,7 @@ def load_suite(path: Path) -> SuiteSpec:
         raise c.fail("name", "a non-empty string", name)
     version = c.pos_int("version", raw["version"])
     capability = raw.get("capability", "policy")
-    if capability not in CAPABILITIES:
+    if not isinstance(capability, str) or capability not in CAPABILITIES:
         raise c.fail("capability", f"one of {sorted(CAPABILITIES)}", capability)
 
     methods_raw = raw["methods"]
@@ -213,7 +230,7 @@ def load_suite(path: Path) -> SuiteSpec:
         c.keys(f"profiles.{pname}", prof, PROFILE_KEYS)
         profiles[pname] = prof
     default_profile = raw.get("default_profile", "small" if "small" in profiles else next(iter(profiles), "small"))
-    if profiles and default_profile not in profiles:
+    if profiles and (not isinstance(default_profile, str) or default_profile not in profiles):
         raise c.fail("default_profile", f"one of the suite's profiles {sorted(profiles)}", default_profile)
 
     metrics = c.str_list("metrics", raw["metrics"]) if "metrics" in raw else ()

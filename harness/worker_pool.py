@@ -183,6 +183,8 @@ class EpisodePool:
         DEATHS_IN_A_ROW deaths with nothing finished between them the unit comes back as an error instead."""
         from harness.executors import Outcome
 
+        # its pipe can close a moment before the kernel reaps it: wait for the exit code that says why
+        w.process.join(timeout=2.0)
         code, pid = w.process.exitcode, w.process.pid
         self._deaths += 1
         if self._deaths > DEATHS_IN_A_ROW:

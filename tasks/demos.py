@@ -32,7 +32,7 @@ from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, CameraSpec, Dem
 from harness.core.errors import HarnessError
 from harness.core.geometry import depth_to_xyz
 from tasks.importers import (  # noqa: F401  (AV_REQUIREMENT, video_info re-exported)
-    AV_REQUIREMENT, LeRobotV3, downsample_indices, inside_dataset, video_info)
+    AV_REQUIREMENT, LeRobotV3, downsample_indices, inside_dataset, reading, video_info)
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -394,12 +394,22 @@ def read_episode(root: Path, episode: int, frames: int | None = PAPER_FRAMES, in
     `frames` (the paper's 49) unless frames is None, or taken at explicit frame `indices`."""
     ds = LeRobotV3(root)
     out = ds.episode(episode, frames=None if indices is not None else frames)
+    with reading(f"{root}: episode {episode}'s geometry"):
+        return _with_geometry(Path(root), ds, episode, out, indices)
+
+
+def _with_geometry(root: Path, ds: LeRobotV3, episode: int, out: dict, indices) -> dict:
     if indices is not None:
         sel = np.asarray(indices, int)
         out = {k: (v[sel] if isinstance(v, np.ndarray) else v) for k, v in out.items()}
         out["indices"] = sel
-    rel = str(ds.info["pointaction"]["geometry_path"]).format(episode_index=episode)
-    geo = np.load(inside_dataset(Path(root), rel, "pointaction.geometry_path", ds.info_path))
+    extra = ds.info.get("pointaction")
+    template = extra.get("geometry_path") if isinstance(extra, dict) else None
+    if not isinstance(template, str):
+        raise HarnessError(f"{ds.info_path}: no pointaction.geometry_path template (a demo folder `harness demos` "
+                           "records has one: the lossless depth, robot mask and cameras per episode)")
+    rel = template.format(episode_index=episode)
+    geo = np.load(inside_dataset(root, rel, "pointaction.geometry_path", ds.info_path), allow_pickle=False)
     sel = out["indices"]
     out.update(depth=geo["depth"][sel], robot_mask=geo["robot_mask"][sel], intrinsics=geo["intrinsics"][sel],
                cam2world=geo["cam2world"][sel])

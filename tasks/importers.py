@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -232,6 +234,86 @@ def inside_dataset(root: Path, rel: str, field: str, info_path: Path) -> Path:
     return path
 
 
+def read_info(path: Path) -> dict:
+    """meta/info.json, its fields checked for the types the reader relies on (a dataset from elsewhere is
+    untrusted input: a wrong type is named here, not met as a TypeError deep inside)."""
+    try:
+        info = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        raise HarnessError(f"{path}: not JSON ({'nested too deeply' if isinstance(e, RecursionError) else e})") from None
+    except OSError as e:
+        raise HarnessError(f"{path}: cannot be read ({e.strerror or e})") from None
+    if not isinstance(info, dict):
+        raise HarnessError(f"{path}: a JSON object expected, got {type(info).__name__}")
+    version = info.get("codebase_version", "")
+    if not isinstance(version, str) or not version.startswith("v3"):
+        raise HarnessError(f"{path}: codebase_version {version!r:.80}; this reader takes LeRobot v3 "
+                           "(convert v2 datasets with LeRobot's own v2-to-v3 script)")
+    for field in ("fps", "features", "data_path"):
+        if field not in info:
+            raise HarnessError(f"{path}: no '{field}' field (LeRobot v3 info.json has it)")
+
+    def bad(field: str, expected: str, got) -> HarnessError:
+        return HarnessError(f"{path}: '{field}' should be {expected}, got {got!r:.80}")
+
+    def number(x) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    if not number(info["fps"]) or info["fps"] <= 0:
+        raise bad("fps", "a positive number of frames per second", info["fps"])
+    for field in ("data_path", "video_path"):
+        if field in info and info[field] is not None and not isinstance(info[field], str):
+            raise bad(field, "a path template (a string)", info[field])
+    total = info.get("total_episodes")
+    if total is not None and (isinstance(total, bool) or not isinstance(total, int) or total < 0):
+        raise bad("total_episodes", "a non-negative integer", total)
+    features = info["features"]
+    if not isinstance(features, dict) or not all(isinstance(f, dict) for f in features.values()):
+        raise bad("features", "a mapping of feature names to {dtype, shape, ...}", features)
+    for key, feat in features.items():
+        if "shape" in feat and feat["shape"] is not None and (
+                not isinstance(feat["shape"], list)
+                or not all(isinstance(x, int) and not isinstance(x, bool) for x in feat["shape"])):
+            raise bad(f"features.{key}.shape", "a list of integers", feat["shape"])
+        if feat.get("names") is not None and not isinstance(feat["names"], (list, dict)):
+            raise bad(f"features.{key}.names", "a list of names", feat["names"])
+        vinfo = feat.get("info")
+        if vinfo is not None and not isinstance(vinfo, dict):
+            raise bad(f"features.{key}.info", "a mapping", vinfo)
+        for field in ("video.height", "video.width", "video.fps"):
+            if vinfo and vinfo.get(field) is not None and not number(vinfo[field]):
+                raise bad(f"features.{key}.info.{field}", "a number", vinfo[field])
+        if vinfo and vinfo.get("video.codec") is not None and not isinstance(vinfo["video.codec"], str):
+            raise bad(f"features.{key}.info.video.codec", "a codec name", vinfo["video.codec"])
+    return info
+
+
+def read_parquet(path: Path):
+    """A parquet file of the dataset; a damaged one is named, not met as an Arrow error."""
+    import pandas as pd
+
+    try:
+        return pd.read_parquet(path)
+    except OSError as e:
+        raise HarnessError(f"{path}: cannot be read as parquet ({e}); the dataset is damaged or incomplete") from None
+    except Exception as e:  # noqa: BLE001 -- pyarrow raises its own types (ArrowInvalid, ArrowTypeError, ...)
+        raise HarnessError(f"{path}: not a readable parquet file ({type(e).__name__}: {e})") from None
+
+
+@contextmanager
+def reading(what: str):
+    """The boundary of a reader of untrusted files: a column of the wrong type, a damaged video or array
+    file surfaces as a HarnessError naming what was being read, with the cause."""
+    try:
+        yield
+    except HarnessError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, OSError, EOFError, RecursionError,
+            zipfile.BadZipFile) as e:  # BadZipFile: a damaged .npz
+        raise HarnessError(f"{what} cannot be read: {type(e).__name__}: {str(e)[:300]}; the dataset's files do not "
+                           "match its meta/info.json (LeRobot v3 layout)") from None
+
+
 class LeRobotV3:
     """A LeRobot v3 dataset folder, read through its own meta/info.json path templates: several files
     per chunk, several episodes per file, videos in any codec PyAV decodes (see the module doc)."""
@@ -243,29 +325,22 @@ class LeRobotV3:
         self.info_path = self.root / "meta" / "info.json"
         if not self.info_path.is_file():
             raise HarnessError(f"{self.root}: no meta/info.json; is this a LeRobot dataset folder?")
-        try:
-            self.info = json.loads(self.info_path.read_text())
-        except json.JSONDecodeError as e:
-            raise HarnessError(f"{self.info_path}: not JSON ({e})") from None
-        version = str(self.info.get("codebase_version", ""))
-        if not version.startswith("v3"):
-            raise HarnessError(f"{self.info_path}: codebase_version {version!r}; this reader takes LeRobot v3 "
-                               "(convert v2 datasets with LeRobot's own v2-to-v3 script)")
-        for field in ("fps", "features", "data_path"):
-            if field not in self.info:
-                raise HarnessError(f"{self.info_path}: no '{field}' field (LeRobot v3 info.json has it)")
+        self.info = read_info(self.info_path)
         files = sorted((self.root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
         if not files:
             raise HarnessError(f"{self.root}: no meta/episodes/chunk-*/file-*.parquet")
-        tables = [pd.read_parquet(f) for f in files]
-        self.episodes = pd.concat(tables, ignore_index=True)
+        tables = [read_parquet(f) for f in files]
+        try:
+            self.episodes = pd.concat(tables, ignore_index=True)
+        except (ValueError, TypeError) as e:
+            raise HarnessError(f"{self.root}: the meta/episodes files do not fit together ({e})") from None
         self._episode_files = [f for f, t in zip(files, tables) for _ in range(len(t))]
         self.fps = float(self.info["fps"])
         self.video_keys = [k for k, f in self.info["features"].items() if f.get("dtype") == "video"]
         if self.video_keys and not self.info.get("video_path"):
             raise HarnessError(f"{self.info_path}: video features {self.video_keys} but no 'video_path' template")
         total = self.info.get("total_episodes")
-        if total is not None and int(total) != len(self.episodes):
+        if total is not None and total != len(self.episodes):
             raise HarnessError(f"{self.info_path}: total_episodes is {total} but meta/episodes ({len(files)} "
                                f"file(s), {files[0].relative_to(self.root)} ...) has {len(self.episodes)} rows")
         if "episode_index" not in self.episodes.columns:
@@ -340,7 +415,7 @@ class LeRobotV3:
 
         data_file = self._path("data_path", row, src, "data")
         if data_file not in self._data:
-            self._data = {data_file: pd.read_parquet(data_file)}  # the last file read: episodes come in order
+            self._data = {data_file: read_parquet(data_file)}  # the last file read: episodes come in order
         data = self._data[data_file]
         if "episode_index" not in data.columns:
             raise HarnessError(f"{data_file}: no 'episode_index' column")
@@ -362,6 +437,10 @@ class LeRobotV3:
     def episode(self, episode: int, frames: int | None = PAPER_FRAMES, video_key: str | None = None) -> dict:
         """Episode `episode`: rgb (T,H,W,3) uint8 of `video_key` (default: the first video feature),
         state, action, instruction, indices; `frames` of them spread uniformly (None: every frame)."""
+        with reading(f"{self.root}: episode {episode}"):
+            return self._episode(episode, frames, video_key)
+
+    def _episode(self, episode: int, frames: int | None, video_key: str | None) -> dict:
         row, src = self._row(episode)
         d, length = self._frames(episode, row, src)
         sel = np.arange(length) if frames is None else downsample_indices(length, frames)
@@ -397,7 +476,7 @@ class LeRobotV3:
             return str(list(row["tasks"])[0])
         tasks_file = self.root / "meta" / "tasks.parquet"
         if "task_index" in d.columns and len(d) and tasks_file.is_file():
-            tasks = pd.read_parquet(tasks_file)
+            tasks = read_parquet(tasks_file)
             hit = tasks.index[tasks["task_index"] == int(d["task_index"].iloc[0])]
             if len(hit):
                 return str(hit[0])

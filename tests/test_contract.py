@@ -8,6 +8,7 @@ import pytest
 
 from harness.core.api import (POLICY, WORLD_MODEL, ActionChunk, Episode, Method, Observation, Policy, TaskInfo,
                               TrainRequest)
+from harness.core.errors import EpisodeFault
 
 
 @dataclass(frozen=True)
@@ -88,22 +89,26 @@ def test_a_policy_must_be_a_policy_and_return_action_chunks(lift_state):
         def act(self, obs):
             return np.zeros((1, 7))
 
-    with pytest.raises(TypeError, match="is not a harness.core.api.Policy"):
+    # not a Policy: the episode fails with policy_error (issue 34), never an episode stepped by it
+    with pytest.raises(EpisodeFault, match="is not a harness.core.api.Policy") as e:
         Rollout(lift_state, NotAPolicy, 100000).run()
+    assert e.value.reason == "policy_error"
 
     class ArrayPolicy(Policy):
         def act(self, obs):
             return np.zeros((1, 7))
 
-    with pytest.raises(TypeError, match="returned ndarray, not an ActionChunk"):
+    with pytest.raises(EpisodeFault, match="returned ndarray, not an ActionChunk") as e:
         Rollout(lift_state, ArrayPolicy, 100000).run()
+    assert e.value.reason == "bad_action"
 
     class WrongControl(Policy):
         def act(self, obs):
             return ActionChunk(np.zeros((1, 7), np.float32), "pd_joint_pos", 0.05)
 
-    with pytest.raises(ValueError, match="executes 'osc_pose_delta'"):
+    with pytest.raises(EpisodeFault, match="executes 'osc_pose_delta'") as e:
         Rollout(lift_state, WrongControl, 100000).run()
+    assert e.value.reason == "bad_action"
 
 
 def test_only_privileged_methods_get_privileged_access(tmp_path):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.episode import TIMING_FIELDS
+from harness.episode import without_timings
 from harness.runner import RunOptions, plan, run
 from harness.show import cell_table
 from harness.store import read_jsonl
@@ -19,7 +19,7 @@ def smoke_run(tmp_path_factory):
 
 
 def strip(records):
-    return {r["unit_id"]: {k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records}
+    return {r["unit_id"]: without_timings(r) for r in records}
 
 
 def test_the_smoke_run_passes_its_committed_reference(smoke_run):
