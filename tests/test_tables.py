@@ -154,3 +154,25 @@ def test_md_text_converts_the_latex_the_tables_use():
     assert md_text(r"$1 \times 10^{-4}$") == "1 × 10⁻⁴"
     assert md_text(r"\textbf{\phantom{0}5.0} $\mid$ 4") == "**5.0** ∣ 4"
     assert "\\" not in md_text(r"a\textbackslash{}b \small c \_d")
+
+
+def test_replay_floors_are_each_methods_own():
+    """A floor is scored over as many rows as the method's first chunk, so PointAction (a 49-frame chunk)
+    and the VLA stand-ins (short chunks) have different floors; the table shows each group's, not the
+    first column's for all (results/reference/ci/real-replay holds both kinds)."""
+    from harness.store import read_jsonl
+
+    ref = Path(__file__).resolve().parent.parent / "results" / "reference" / "ci" / "real-replay"
+    out = TABLES.get("replay")().build(load_source(str(ref)))
+    assert isinstance(out, Rendered), out
+    recs = [r for r in read_jsonl(ref / "episodes.jsonl") if r["regime"] == "replay" and r.get("metrics")]
+    hold = {}
+    for r in recs:
+        hold.setdefault(r["label"], []).append(r["metrics"]["action_error_hold"])
+    mean = {k: sum(v) / len(v) for k, v in hold.items()}
+    assert abs(mean["PointAction"] - mean["pi-like"]) > 0.01, mean  # the premise: the floors differ
+    floor_rows = {m: v for (_, m, metric), v in out.values.items() if m.startswith("Holding still")
+                  and metric == "action_error"}
+    named = [m for m in floor_rows if "PointAction" in m]
+    assert named and all("pi-like" not in m for m in named), floor_rows
+    assert any("pi-like" in m for m in floor_rows), floor_rows

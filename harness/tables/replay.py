@@ -33,9 +33,7 @@ class ReplayTable(Table):
             d = df[df["arm"] == arm]
             cols = columns(d, variant=False)
             rows = [(column_label(rs, c.method, c.label), [_mean(of_column(d, c), m) for m in METRICS]) for c in cols]
-            # The floors depend on the episodes only: the same for every method, shown once (the first column's).
-            for f, what in FLOORS:
-                rows.append(((what, what), [_mean(of_column(d, cols[0]), f"{m}_{f}") for m in METRICS]))
+            rows += _floor_rows(d, cols)
             nums = [[Num(v, 3, pad=False) for v in vals] for _, vals in rows]
             for j in range(len(METRICS)):
                 mark_best([r[j] for r in nums], higher_is_better=False)
@@ -57,6 +55,25 @@ class ReplayTable(Table):
         md = (f"**{self.title}.** {source_note(rs)}\n\n"
               + md_table(["Method", HEAD["action_error"], HEAD["path_error"]], md_rows))
         return Rendered(self.name, table_env(self.label, caption, body), md + "\n", values)
+
+
+def _floor_rows(d, cols) -> list[tuple[tuple[str, str], list]]:
+    """The floors' rows. A floor is scored over as many rows as the method's own first chunk (a longer
+    chunk has further to go), so methods with chunks of different lengths have different floors: one set
+    of rows per group of methods whose floors agree, naming the methods when there is more than one."""
+    groups: dict[tuple, list] = {}
+    for c in cols:
+        vals = tuple(_mean(of_column(d, c), f"{m}_{f}") for f, _ in FLOORS for m in METRICS)
+        if any(v is not None for v in vals):
+            groups.setdefault(tuple(None if v is None else round(v, 3) for v in vals), []).append((c, vals))
+    rows = []
+    for members in groups.values():
+        vals = members[0][1]
+        names = ", ".join(c.label for c, _ in members)
+        for i, (_, what) in enumerate(FLOORS):
+            lab = what if len(groups) == 1 else f"{what[:-1]}; {names})"
+            rows.append(((lab, lab), list(vals[i * len(METRICS):(i + 1) * len(METRICS)])))
+    return rows
 
 
 def _mean(d, metric: str) -> float | None:
