@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterable
 
-from harness.core.errors import StoreError
+from harness.core.errors import StoreError, abridged
 
 MANIFEST = "manifest.json"
 EPISODES = "episodes.jsonl"
@@ -361,12 +361,7 @@ def _check_metrics(path: Path, where: str, metrics) -> None:
     for name, val in metrics.items():
         if val is not None and (isinstance(val, bool) or not isinstance(val, (int, float))):
             raise StoreError(f"{path}: {where}: metric {name!r} should be a number or null, got "
-                             f"{_short(val)}; the log was edited by hand: restore that line")
-
-
-def _short(val) -> str:
-    text = repr(val)
-    return text if len(text) <= 80 else text[:77] + "..."
+                             f"{abridged(val)}; the log was edited by hand: restore that line")
 
 
 def _check_belongs(path: Path, lineno: int, rec: dict, manifest: dict) -> None:

@@ -4,7 +4,6 @@ seeds and profiles. Loading validates every field and names the file and field o
 from __future__ import annotations
 
 import hashlib
-import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ from typing import Any
 import yaml
 
 from harness.core.api import CAPABILITIES
-from harness.core.errors import ConfigError
+from harness.core.errors import ConfigError, abridged
 from harness.episode_metrics import EPISODE_METRICS
 from harness.paths import data_path
 
@@ -104,17 +103,12 @@ class ResolvedSuite:
         return [self.spec.seeds.train_start + i for i in range(self.demos or 0)]
 
 
-# a bad value is quoted in the error, abridged: YAML aliases can make a 1 KB file a structure of millions of items
-_SHORT = reprlib.Repr()  # keyword arguments need Python 3.12
-_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = 3, 8, 8, 120, 120
-
-
 class _Checker:
     def __init__(self, path: Path) -> None:
         self.path = path
 
     def fail(self, where: str, expected: str, got: Any) -> ConfigError:
-        return ConfigError(f"{self.path}: field '{where}': expected {expected}, got {_SHORT.repr(got)}")
+        return ConfigError(f"{self.path}: field '{where}': expected {expected}, got {abridged(got)}")
 
     def keys(self, where: str, obj: dict, allowed: set[str]) -> None:
         # YAML allows keys of any type ("? [1]", "1: x"): name them before sorting, which needs strings

@@ -54,3 +54,13 @@ class EpisodeTimeout(EpisodeFault):
     def __init__(self, limit_s: float) -> None:
         super().__init__("sim_hang", f"the episode ran past its wall-clock limit of {limit_s:g} s")
         self.limit_s = limit_s
+
+
+def abridged(value) -> str:
+    """repr(value) cut to a readable size for an error message: input from a file can be a structure of
+    millions of items (YAML aliases), and the message must stay one line a person reads."""
+    import reprlib
+
+    r = reprlib.Repr()  # keyword arguments need Python 3.12
+    r.maxlevel, r.maxlist, r.maxdict, r.maxstring, r.maxother = 3, 8, 8, 120, 120
+    return r.repr(value)
