@@ -3,7 +3,7 @@ VENV ?= .venv
 HARNESS = $(VENV)/bin/harness
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-slow doctor regression tables
+.PHONY: setup demo test test-slow doctor regression tables bench
 
 setup:
 	bash scripts/setup.sh
@@ -31,3 +31,7 @@ regression: setup
 
 tables: setup
 	$(HARNESS) tables --source paper
+
+# The speed and memory benchmarks (benchmarks/run_all.py): figures to results/benchmarks/latest.json and README.
+bench: setup
+	$(VENV)/bin/python benchmarks/run_all.py --readme README.md

@@ -16,7 +16,10 @@ def _cmd_run(args) -> int:
     opts = RunOptions(suite=args.suite, profile=args.profile, executor=args.executor, workers=args.workers,
                       out=Path(args.out) if args.out else None, results_dir=Path(args.results_dir),
                       argv=tuple(sys.argv), quiet=args.quiet, skip_unavailable=args.skip_unavailable,
-                      cache_dir=Path(args.cache_dir), extend=args.extend, record=args.record, i3d=args.i3d)
+                      cache_dir=Path(args.cache_dir), extend=args.extend, record=args.record, i3d=args.i3d,
+                      address=args.address)
+    if args.address and args.executor != "ray":
+        raise HarnessError(f"--address is for --executor ray (got --executor {args.executor})")
     summary = run(opts)
     print(f"run folder: {summary.run_dir}")
     print(f"units: {summary.total} ({summary.skipped} found already logged, {summary.ran} run now) "
@@ -26,6 +29,21 @@ def _cmd_run(args) -> int:
         print(f"{len(summary.errors)} unit(s) raised and stay pending (see {summary.run_dir}/errors.jsonl); "
               "run the same command again to retry them", file=sys.stderr)
         return 1
+    return 0
+
+
+def _cmd_plan(args) -> int:
+    import json
+    import os
+
+    from harness.cost import Cluster, estimate, format_estimate, measure, to_json
+    from harness.runner import RunOptions, plan
+
+    cluster = Cluster(nodes=args.nodes, cpus_per_node=args.cpus_per_node or os.cpu_count() or 1,
+                      gpus_per_node=args.gpus_per_node, gpu_tflops=args.gpu_tflops)
+    p = plan(RunOptions(suite=args.suite, profile=args.profile, skip_unavailable=True, cache_dir=Path(args.cache_dir)))
+    e = estimate(p, measure([Path(x) for x in args.timings_from], args.cpu_gflops), cluster)
+    print(json.dumps(to_json(e), indent=2) if args.json else format_estimate(e))
     return 0
 
 
@@ -210,6 +228,12 @@ def _cmd_serve(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from harness.report import report_command
+
+    return report_command(_run_dir(args.run, args.results_dir), Path(args.out) if args.out else None, args.episodes)
+
+
 def _cmd_doctor(args) -> int:
     from harness.doctor import doctor
 
@@ -223,8 +247,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a suite (resumes a run folder that already has episodes)")
     r.add_argument("--suite", required=True, help="a registered suite name or a suite YAML path")
     r.add_argument("--profile", help="ci | demo | small | paper (default: the suite's default_profile)")
-    r.add_argument("--executor", default="local", help="local (in process) | process (worker pool)")
-    r.add_argument("--workers", type=int, default=2, help="worker processes for --executor process")
+    r.add_argument("--executor", default="local",
+                   help="local (in process) | process (worker pool) | ray (Ray tasks; the [ray] extra)")
+    r.add_argument("--workers", type=int, default=2,
+                   help="worker processes for --executor process; CPUs of the local Ray instance for --executor ray")
+    r.add_argument("--address", help="--executor ray: the cluster to join (auto | ray://HEAD:10001); "
+                                     "default: start a local Ray instance")
     r.add_argument("--out", help="run folder (default: <results-dir>/<suite>-<profile>-<hash>)")
     r.add_argument("--results-dir", default="results/runs")
     r.add_argument("--quiet", action="store_true")
@@ -242,6 +270,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--i3d", help="the standard TorchScript I3D (i3d_torchscript.pt) for FVD in world-model suites "
                                  "(default: $HARNESS_I3D); without one FVD is missing, never another network's")
     r.set_defaults(fn=_cmd_run)
+
+    pl = sub.add_parser("plan", help="what a suite at a profile will cost (units, CPU/GPU-hours, disk, wall time), "
+                                     "estimated from stored runs' timings, before launching it")
+    pl.add_argument("--suite", required=True, help="a registered suite name or a suite YAML path")
+    pl.add_argument("--profile", help="ci | demo | small | paper (default: the suite's default_profile)")
+    pl.add_argument("--nodes", type=int, default=1)
+    pl.add_argument("--cpus-per-node", type=int, help="default: this machine's CPU count")
+    pl.add_argument("--gpus-per-node", type=int, default=0)
+    pl.add_argument("--gpu-tflops", type=float, default=400.0,
+                    help="TFLOP/s one GPU sustains on the networks' work (an assumption; default 400, about 40%% "
+                         "of an H100's dense bf16)")
+    pl.add_argument("--timings-from", nargs="+", default=["results"],
+                    help="folders searched for stored runs whose timings the estimate is made from (default: results)")
+    pl.add_argument("--cpu-gflops", type=float,
+                    help="one-thread float32 GFLOP/s of the machine the stored timings were measured on "
+                         "(default: this machine's, measured in half a second)")
+    pl.add_argument("--cache-dir", default="results/cache")
+    pl.add_argument("--json", action="store_true", help="the estimate as JSON")
+    pl.set_defaults(fn=_cmd_plan)
 
     ls = sub.add_parser("list", help="list registered methods, tasks, suites or corpora")
     ls.add_argument("what", choices=["methods", "tasks", "suites", "corpora"])
@@ -327,6 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the request key of an Observation field (repeatable; default: openpi's LIBERO keys)")
     sv.add_argument("--seed", type=int, default=100000, help="the i-th policy made draws from seed + i")
     sv.set_defaults(fn=_cmd_serve)
+
+    rp = sub.add_parser("report", help="write a self-contained HTML page of a run: tables, success charts with "
+                                       "95%% intervals, 4D metrics, recorded frames, provenance")
+    rp.add_argument("run", help="a run folder or run id under --results-dir")
+    rp.add_argument("--out", help="the page (default: RUN/report/index.html; a folder gets index.html)")
+    rp.add_argument("--results-dir", default="results/runs")
+    rp.add_argument("--episodes", type=int, default=4, help="recorded episodes in the frame strip (default 4)")
+    rp.set_defaults(fn=_cmd_report)
 
     d = sub.add_parser("doctor", help="check simulators, rendering and torch on this machine")
     d.set_defaults(fn=_cmd_doctor)

@@ -7,14 +7,14 @@ import multiprocessing as mp
 import os
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, wait
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from typing import Iterator
 
 from harness.core.errors import ConfigError, EpisodeFault, HarnessError, SimulatorUnavailable
 from harness.units import EvalUnit
 
-EXECUTORS = ("local", "process")
+EXECUTORS = ("local", "process", "ray")
 
 
 @dataclass(frozen=True)
@@ -68,15 +68,51 @@ _WORKER_STATE = None
 def one_thread() -> None:
     """One BLAS/torch thread per worker process: N workers on N cores, not N x N threads. The same for
     Mesa's software rasteriser (lavapipe / llvmpipe renders SAPIEN's and MuJoCo's cameras on CPU), read
-    when the driver loads: ManiSkill PickCube demos 14.0 s vs 17.1 s a 4-demo batch, alone on 2 cores."""
+    when the driver loads: ManiSkill PickCube demos 14.0 s vs 17.1 s a 4-demo batch, alone on 2 cores.
+    torch is set when it is imported, not imported here: a worker running random or the expert in
+    robosuite never needs it, and importing it cost each worker about 2 s of CPU and 210 MiB."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("LP_NUM_THREADS", "1")
-    try:
-        import torch
+    after_import("torch", lambda torch: torch.set_num_threads(1))
 
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+
+def after_import(name: str, fn) -> None:
+    """`fn(module)` once the top-level module `name` is imported: now if it is, else right after its
+    import, whoever imports it (a one-shot finder at the front of sys.meta_path)."""
+    import sys
+
+    if name in sys.modules:
+        fn(sys.modules[name])
+    elif not any(isinstance(f, _AfterImport) and f.name == name for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterImport(name, fn))
+
+
+class _AfterImport:
+    """A meta-path finder that finds nothing itself: for its module it removes itself, asks the other
+    finders, and wraps the loader so `fn` runs on the module once it has executed."""
+
+    def __init__(self, name: str, fn) -> None:
+        self.name, self.fn = name, fn
+
+    def find_spec(self, fullname, path=None, target=None):
+        import importlib.util
+        import sys
+
+        if fullname != self.name:
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        run, fn = spec.loader.exec_module, self.fn
+
+        def exec_module(module) -> None:
+            run(module)
+            fn(module)
+
+        spec.loader.exec_module = exec_module
+        return spec
 
 
 def die_with_parent() -> None:
@@ -131,19 +167,19 @@ class ProcessExecutor:
         from harness.worker_pool import EpisodePool
 
         with EpisodePool(self.workers) as pool:
-            pending = {pool.submit(u): u for u in units}
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    pending.pop(fut)
-                    yield fut.result()
+            for fut in as_completed([pool.submit(u) for u in units]):
+                yield fut.result()
 
 
-def make_executor(name: str, workers: int):
+def make_executor(name: str, workers: int, address: str | None = None):
     if name == "local":
         return LocalExecutor()
     if name == "process":
         return ProcessExecutor(workers)
+    if name == "ray":  # harness/ray_executor.py: Ray is the optional [ray] extra
+        from harness.ray_executor import RayExecutor, RayOptions
+
+        return RayExecutor(RayOptions(address, workers))
     import difflib
 
     near = difflib.get_close_matches(name, EXECUTORS, n=1)

@@ -29,7 +29,7 @@ SIM_FAULTS = {
     "sim_hang_hard": "the simulator's step sleeps with SIGALRM blocked, as code stuck in C does (only the "
                      "process executor's parent can end it)",
     "nan_obs": "the simulator's observation holds NaN",
-    "segfault": "the process running the episode dies of SIGSEGV (a worker: process executor only)",
+    "segfault": "the process running the episode dies of SIGSEGV (a worker: process or ray executor only)",
 }
 POLICY_FAULTS = {
     "policy_raise": "the policy's act raises",
@@ -136,9 +136,11 @@ class FaultyTask:
         if kind == "segfault":
             import multiprocessing as mp
 
-            if mp.parent_process() is None:
+            from harness.ray_executor import in_ray_worker
+
+            if mp.parent_process() is None and not in_ray_worker():
                 raise ConfigError("fault 'segfault' kills the process running the episode: inject it under "
-                                  "--executor process only")
+                                  "--executor process or ray only")
             os.kill(os.getpid(), signal.SIGSEGV)
         result = self._task.step(action, observe=observe)
         obs = result.obs

@@ -1,16 +1,20 @@
-"""A one-line progress report: units done, success so far, ETA."""
+"""A run's progress: units done, success so far, ETA -- a bar on a terminal, plain lines in CI logs
+(harness/core/progress.py decides which, and HARNESS_PROGRESS overrides it)."""
 
 from __future__ import annotations
 
 import sys
 import time
 
+from harness.core.progress import bar, clock, mode
+
 
 class Progress:
     def __init__(self, total: int, label: str, stream=None, min_interval: float = 5.0) -> None:
         self.total, self.label = total, label
         self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
+        self.mode = mode(self.stream)
+        self.tty = self.mode == "bar"
         self.min_interval = min_interval
         self.done = self.success = self.errors = self.scored = 0
         self.t0 = time.monotonic()
@@ -25,6 +29,8 @@ class Progress:
             self.done += 1
             self.scored += success is not None
             self.success += bool(success)
+        if self.mode == "off":
+            return
         now = time.monotonic()
         if self.tty or now - self._last >= self.min_interval or self.done + self.errors == self.total:
             self._last = now
@@ -36,12 +42,15 @@ class Progress:
         elapsed = now - self.t0
         rate = f"{self.success}/{self.scored} ({100 * self.success / self.scored:.0f}%)" if self.scored else "-"
         eta = elapsed / finished * (self.total - finished) if finished else float("nan")
-        eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if eta == eta else "--:--:--"
         err = f" | {self.errors} errors" if self.errors else ""
-        return (f"[{self.label}] {finished}/{self.total} units | success {rate}{err} | "
-                f"elapsed {time.strftime('%H:%M:%S', time.gmtime(elapsed))} | ETA {eta_s}")
+        head = f"[{self.label}] {bar(finished / self.total if self.total else 1.0)} " if self.tty else f"[{self.label}] "
+        return (f"{head}{finished}/{self.total} units | success {rate}{err} | "
+                f"elapsed {clock(elapsed)} | ETA {clock(eta)}")
 
     def _emit(self, now: float) -> None:
-        end = "\r" if self.tty and self.done + self.errors < self.total else "\n"
-        self.stream.write(self.line(now) + end)
+        if self.tty:
+            end = "\n" if self.done + self.errors >= self.total else ""
+            self.stream.write("\r\x1b[2K" + self.line(now) + end)
+        else:
+            self.stream.write(self.line(now) + "\n")
         self.stream.flush()

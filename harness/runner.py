@@ -11,6 +11,7 @@ import dataclasses
 import sys
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,8 +33,9 @@ DEFAULT_RESULTS = Path("results/runs")
 class RunOptions:
     suite: str  # a registered suite name or a path to a suite YAML
     profile: str | None = None
-    executor: str = "local"
-    workers: int = 1
+    executor: str = "local"  # local | process | ray (harness/executors.py, harness/ray_executor.py)
+    workers: int = 1  # process: worker processes; ray without `address`: the local instance's CPUs
+    address: str | None = None  # ray: the cluster to join ("auto", "ray://head:10001"); None: a local instance
     out: Path | None = None  # the run folder; default results/runs/<run_id>
     results_dir: Path = DEFAULT_RESULTS
     argv: tuple[str, ...] = ()
@@ -222,12 +224,12 @@ def run(opts: RunOptions) -> RunSummary:
         progress = Progress(len(todo), f"{p.resolved.spec.name}/{p.resolved.profile}",
                             stream=sys.stderr if not opts.quiet else _Null())
         groups = _training_groups(p, todo)
-        if groups and opts.executor == "process" and opts.workers > 1:
+        if groups and (opts.executor == "ray" or (opts.executor == "process" and opts.workers > 1)):
             # Pipelined: each task's units are evaluated as soon as that task has trained.
             _train_and_evaluate(p, todo, groups, store, summary, progress, log, opts)
         else:
             todo = _train_in_turn(p, todo, groups, store, summary, log, opts)
-            for outcome in make_executor(opts.executor, opts.workers).map(todo):
+            for outcome in make_executor(opts.executor, opts.workers, opts.address).map(todo):
                 _record(outcome, store, summary, progress, log)
         summary.wall_s = time.monotonic() - t0
         return summary
@@ -308,12 +310,13 @@ def _report_training(p: Plan, t: TrainUnit, seconds: float, err: str | None, sto
 
 
 def _log_training(store: RunStore, folder: Path) -> None:
-    """The run's record of a training unit (its trained.json without timings), once per unit."""
+    """The run's record of a training unit (its trained.json), once per unit. Its seconds go with it, so a
+    committed run (no checkpoints) keeps what `harness plan` estimates later runs from (harness/cost.py)."""
     import json
 
     meta = json.loads((folder / "trained.json").read_text())
     keep = ("train_id", "method", "label", "task", "config", "train_seeds", "image_size", "trained_on", "demos_key",
-            "corpus", "parts")
+            "corpus", "parts", "demos_s", "fit_s")
     store.log_training({k: meta[k] for k in keep if k in meta})
 
 
@@ -327,40 +330,59 @@ def _train_in_turn(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]],
     return [u for u in todo if (u.config_hash, u.train_key) not in failed]
 
 
+@contextmanager
+def _pools(p: Plan, opts: RunOptions):
+    """Where training jobs and evaluation units go: (submit_train(job, wait_for_parts) -> Future,
+    submit_eval(unit) -> Future of its Outcome, how many training jobs to have running at once)."""
+    if opts.executor == "ray":
+        from harness.ray_executor import RayCluster, RayOptions
+
+        with RayCluster(RayOptions(opts.address, opts.workers)) as cluster:
+            yield ((lambda job, wait: cluster.submit_train(job, p.run_dir, opts.cache_dir, wait)), cluster.submit,
+                   cluster.cpus())
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from harness.executors import die_with_parent
+    from harness.training import train_group_in_worker
+    from harness.worker_pool import EpisodePool
+
+    with ProcessPoolExecutor(opts.workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent) as tpool, \
+            EpisodePool(opts.workers) as epool:
+        yield ((lambda job, wait: tpool.submit(train_group_in_worker, job, p.run_dir, opts.cache_dir, wait)),
+               epool.submit, opts.workers)
+
+
 def _train_and_evaluate(p: Plan, todo: list[EvalUnit], groups: list[list[TrainUnit]], store: RunStore,
                         summary: RunSummary, progress: Progress, log, opts: RunOptions) -> None:
-    """Training units in one pool of spawned workers, evaluation units in another; a unit's episodes go
-    to the evaluation pool as soon as it has trained. Training units are handed out one at a time,
-    round robin over tasks: a task's units share parts (demos, one world model), so neighbours in
+    """Training jobs in one pool of workers, evaluation units in another (the process executor), or both as
+    Ray tasks; a unit's episodes are sent as soon as it has trained. Training units are handed out one at a
+    time, round robin over tasks: a task's units share parts (demos, one world model), so neighbours in
     the queue are of different tasks and rarely wait on each other's part (`atomic_dir` locks it;
     a job that meets one busy goes to the back of the queue once, TrainingQueue); one group per task
     would leave the last task's units training in turn on one core."""
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    from harness.executors import die_with_parent
-    from harness.training import PartBusy, train_group_in_worker
-    from harness.worker_pool import EpisodePool
+    from harness.training import PartBusy
 
     training = {(t.config_hash, t.train_key) for g in groups for t in g}
     queue = TrainingQueue(round_robin(groups))
-    n_train = min(opts.workers, len(queue.jobs))
-    log(f"training {len(training)} units of {len(groups)} training sets on {n_train} worker "
-        f"processes; each unit's episodes are evaluated as soon as it has trained")
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(n_train, mp_context=ctx, initializer=die_with_parent) as tpool, \
-            EpisodePool(opts.workers) as epool:
+    with _pools(p, opts) as (submit_train, submit_eval, slots):
+        n_train = min(slots, len(queue.jobs))
+        log(f"training {len(training)} units of {len(groups)} training sets, {n_train} at a time ({opts.executor}); "
+            "each unit's episodes are evaluated as soon as it has trained")
         futures: dict = {}
 
         def evaluate(units: list[EvalUnit]) -> None:
             for u in units:
-                futures[epool.submit(u)] = ("eval", u)
+                futures[submit_eval(u)] = ("eval", u)
 
         def train_next() -> None:
-            # One job per training worker at a time, so a job put back goes behind the ones not yet run.
+            # One job per training slot at a time, so a job put back goes behind the ones not yet run.
             if queue:
-                job, wait = queue.pop()
-                futures[tpool.submit(train_group_in_worker, job, p.run_dir, opts.cache_dir, wait)] = ("train", job)
+                job, wait_for_parts = queue.pop()
+                futures[submit_train(job, wait_for_parts)] = ("train", job)
 
         for _ in range(n_train):
             train_next()

@@ -292,8 +292,8 @@ class RunStore:
         self._append_to(ERRORS, {**record, "time": time.time()}, "log an error")
 
     def log_training(self, record: dict) -> None:
-        """A finished training unit's provenance (its trained.json less timings): the training set, the
-        corpus and the cached parts by name, so a committed run names them without its checkpoints."""
+        """A finished training unit's provenance (from its trained.json): the training set, the corpus and the
+        cached parts by name, so a committed run names them without its checkpoints; and its seconds."""
         self._append_to(TRAININGS, {**record, "time": time.time()}, "log a training unit")
 
     def _append_to(self, name: str, record: dict, what: str) -> None:
@@ -343,6 +343,7 @@ def validate_records(path: Path, records: Iterable, manifest: dict | None = None
             if not ok:
                 raise StoreError(f"{path}: {where}: '{col}' should be {typ.__name__}, got {val!r}")
         _check_metrics(path, where, rec.get("metrics"))
+        _check_keys(path, where, rec)
         if rec["unit_id"] in seen:
             raise StoreError(f"{path}: {where} repeats unit {rec['unit_id']} (first at {seen[rec['unit_id']]})")
         _check_belongs(path, lineno, rec, manifest or {})
@@ -362,6 +363,23 @@ def _check_metrics(path: Path, where: str, metrics) -> None:
         if val is not None and (isinstance(val, bool) or not isinstance(val, (int, float))):
             raise StoreError(f"{path}: {where}: metric {name!r} should be a number or null, got "
                              f"{abridged(val)}; the log was edited by hand: restore that line")
+
+
+# The other columns tables group episodes by (harness/results.py GROUP_KEYS), where a record has them.
+GROUPING_KEYS = ("suite", "suite_version", "profile", "variant")
+
+
+def _check_keys(path: Path, where: str, rec: dict) -> None:
+    """Grouping columns hold a string or a number (a list or mapping cannot be grouped by), and no record
+    has `run_id`: that column is the run folder's name, added when runs are read together."""
+    for col in GROUPING_KEYS:
+        val = rec.get(col)
+        if val is not None and (isinstance(val, bool) or not isinstance(val, (str, int))):
+            raise StoreError(f"{path}: {where}: '{col}' should be a string or a number, got {abridged(val)}; "
+                             "the log was edited by hand: restore that line")
+    if "run_id" in rec:
+        raise StoreError(f"{path}: {where} has a 'run_id' field, which is the run folder's name and no record's; "
+                         "the log was edited by hand: remove that field")
 
 
 def _check_belongs(path: Path, lineno: int, rec: dict, manifest: dict) -> None:

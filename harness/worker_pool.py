@@ -6,10 +6,18 @@ past the unit's wall-clock limit (stuck in C, where its own SIGALRM cannot reach
 with `sim_hang`; either way a fresh worker takes its place and the other units go on.
 
 `submit(unit)` returns a concurrent.futures.Future of the unit's Outcome, so the runner waits on these
-and on its training pool's futures together."""
+and on its training pool's futures together.
+
+A worker keeps the simulators it built (harness/episode.py WorkerState), so an idle worker is handed a
+unit of a (task, regime) it ran, the latest first, else of one no other worker is on, else one of another
+worker's: two workers on units sorted by task split the tasks between them, rather than each building
+every task's simulator in turn (benchmarks/bench_scaling.py). It takes another worker's unit only where
+that is quicker than leaving it to them, by the unit times seen so far: at the end of a run of short
+episodes, building a simulator for the last one or two costs more than it saves."""
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import threading
 import time
@@ -52,6 +60,9 @@ class _Worker:
     job: tuple[EvalUnit, Future] | None = None
     begun: bool = False  # the worker has the job (its "begin" message): a death from then on is the unit's
     started: float | None = None  # when the job's wall-clock limit started (its "start" message)
+    ran: list = field(default_factory=list)  # the simulator keys of the units it ran, the latest last
+    sent: float = 0.0  # when the job was sent
+    fresh: bool = False  # the job is its first of that simulator key (its time includes the build)
 
     def deadline(self) -> float | None:
         unit = self.job[0] if self.job else None
@@ -60,14 +71,74 @@ class _Worker:
         return self.started + unit.timeout_s + KILL_GRACE_S
 
 
+def sim_key(unit: EvalUnit) -> tuple:
+    """What a worker builds once and reuses for every unit that shares it: the unit's simulator."""
+    return (unit.task, unit.regime)
+
+
+class UnitQueue:
+    """Waiting (unit, future, running) entries by simulator key, each key's in submission order; an
+    entry put back (`appendleft`: its worker died starting it) goes before all others."""
+
+    def __init__(self) -> None:
+        self._front: deque = deque()
+        self._by_key: dict[tuple, deque] = {}
+        self._order = itertools.count()
+
+    def append(self, entry: tuple) -> None:
+        self._by_key.setdefault(sim_key(entry[0]), deque()).append((next(self._order), entry))
+
+    def appendleft(self, entry: tuple) -> None:
+        self._front.appendleft(entry)
+
+    def __bool__(self) -> bool:
+        return bool(self._front) or bool(self._by_key)
+
+    def __len__(self) -> int:
+        return len(self._front) + sum(len(q) for q in self._by_key.values())
+
+    def __iter__(self):
+        yield from self._front
+        for _, entry in sorted(e for q in self._by_key.values() for e in q):
+            yield entry
+
+    def clear(self) -> None:
+        self._front.clear()
+        self._by_key.clear()
+
+    def pop(self, ran: list = (), others: dict | None = None, steal=None) -> tuple | None:
+        """The next entry for a worker that ran the keys `ran` (the latest last) while other workers are on
+        the keys `others` (key -> how many): one put back; else one of the latest key it ran that is still
+        waiting; else the oldest of a key no other worker is on; else the oldest of the keys another worker
+        is on that `steal(key, waiting, workers on it)` allows (None: every key); None if none is."""
+        if self._front:
+            return self._front.popleft()
+        others = others or {}
+        key = next((k for k in reversed(ran) if k in self._by_key), None)
+        if key is None:
+            heads = [k for _, k in sorted((q[0][0], k) for k, q in self._by_key.items())]
+            free = [k for k in heads if k not in others]
+            taken = [k for k in heads if k in others and (steal is None or steal(k, len(self._by_key[k]), others[k]))]
+            key = (free or taken or [None])[0]
+            if key is None:
+                return None
+        q = self._by_key[key]
+        _, entry = q.popleft()
+        if not q:
+            del self._by_key[key]
+        return entry
+
+
 @dataclass
 class EpisodePool:
     workers: int
-    _queue: deque = field(default_factory=deque)
+    _queue: UnitQueue = field(default_factory=UnitQueue)
     _pool: list = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _closed: bool = False
     _deaths: int = 0  # workers in a row that died (a finished unit resets it)
+    # seconds from sending to result of the units run, by simulator key: (first units of a worker, others)
+    _times: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -131,11 +202,23 @@ class EpisodePool:
                 if self._closed:
                     break
                 for w in self._pool:
-                    if w.job is None and self._queue:
-                        unit, fut, running = self._queue.popleft()
+                    while w.job is None and self._queue:
+                        others: dict = {}
+                        for v in self._pool:
+                            if v is not w and v.ran:
+                                others[v.ran[-1]] = others.get(v.ran[-1], 0) + 1
+                        entry = self._queue.pop(w.ran, others, self._worth_taking)
+                        if entry is None:  # only other workers' units, quicker left to them: idle for now
+                            break
+                        unit, fut, running = entry
                         if not running and not fut.set_running_or_notify_cancel():
                             continue
                         w.job, w.begun, w.started = (unit, fut), False, None
+                        key = sim_key(unit)
+                        w.fresh, w.sent = key not in w.ran, time.monotonic()
+                        if key in w.ran:
+                            w.ran.remove(key)
+                        w.ran.append(key)
                         w.conn.send(unit)
             busy = [w for w in self._pool if w.job is not None]
             deadlines = [d for d in (w.deadline() for w in busy) if d is not None]
@@ -168,7 +251,9 @@ class EpisodePool:
                 elif kind == "start":
                     w.started = time.monotonic()
                 else:
-                    _, fut = w.job
+                    unit, fut = w.job
+                    firsts, others = self._times.setdefault(sim_key(unit), (deque(maxlen=20), deque(maxlen=50)))
+                    (firsts if w.fresh else others).append(time.monotonic() - w.sent)
                     w.job, w.begun, w.started = None, False, None
                     self._deaths = 0
                     fut.set_result(payload)
@@ -176,6 +261,18 @@ class EpisodePool:
         except (EOFError, OSError):
             return False  # it died: its sentinel says so
         return False
+
+    def _worth_taking(self, key: tuple, waiting: int, owners: int) -> bool:
+        """Whether an idle worker that has not built `key`'s simulator should take one of its `waiting`
+        units from the `owners` workers on it: if its build and the unit (b + d) end before the owners would
+        reach it, on average (waiting / owners - 1/2) units away. d: the median unit time of the key seen so
+        far, b: how much longer a worker's first unit of it took; no unit seen yet: take it."""
+        firsts, others = self._times.get(key, ((), ()))
+        if not others:
+            return True
+        d = _median(others)
+        b = max(0.0, _median(firsts) - d) if firsts else 0.0
+        return b < (waiting / owners - 0.5) * d
 
     def _died(self, i: int, w: _Worker) -> None:
         """A worker ended while it held a unit. Once it had begun the unit the death is the unit's: its
@@ -214,6 +311,13 @@ class EpisodePool:
         elapsed = time.monotonic() - w.started if w.started is not None else 0.0
         self._replace(i, w)
         fut.set_result(Outcome(unit, "ok", record=fault_record(unit, fault, wall_s=elapsed)))
+
+
+def _median(xs) -> float:
+    xs = sorted(xs)
+    n = len(xs)
+    return xs[n // 2] if n % 2 else (xs[n // 2 - 1] + xs[n // 2]) / 2
+
 
 def _exit_text(code: int | None) -> str:
     if code is None:

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One-time set-up on a fresh machine: system packages (root only, when missing), a virtual
-# environment in .venv, torch (the local CPU wheel), then this package with its test extras.
+# environment in .venv, torch (the local CPU wheel), then this package with its test and Ray extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -18,7 +18,7 @@ fi
 "$VENV/bin/pip" install -q --upgrade pip
 # torch first, pinned: an unpinned torch pulls a multi-GB CUDA build here.
 "$VENV/bin/pip" install -q "torch==2.13.0"
-"$VENV/bin/pip" install -q -e ".[dev]"
+"$VENV/bin/pip" install -q -e ".[dev,ray]"
 "$VENV/bin/pip" check
 rm -f "$VENV"/.installed-*
 touch "$stamp"

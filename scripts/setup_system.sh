@@ -3,10 +3,11 @@
 #  - MuJoCo (robosuite) renders on the CPU through EGL or OSMesa.
 #  - SAPIEN (ManiSkill3) needs Vulkan on llvmpipe ("lavapipe") from Mesa >= 25, which bookworm only
 #    has in bookworm-backports: bookworm's Mesa 22.3 reports "Failed to find a supported physical device".
+#  - Chromium (headless) is what tests/test_report.py opens `harness report` pages in.
 # Installs only what is missing, and only as root; otherwise prints the exact commands to run.
 set -euo pipefail
 
-GL_PKGS=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libvulkan1)
+GL_PKGS=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libvulkan1 chromium)
 BACKPORTS_LIST=/etc/apt/sources.list.d/bookworm-backports.sources
 
 missing=()

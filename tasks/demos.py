@@ -31,6 +31,7 @@ import numpy as np
 from harness.core.api import PAPER_FRAMES, STEPS_PER_CHUNK_STEP, CameraSpec, DemoSet
 from harness.core.errors import HarnessError
 from harness.core.geometry import depth_to_xyz
+from harness.core.progress import Meter
 from tasks.importers import (  # noqa: F401  (AV_REQUIREMENT, video_info re-exported)
     AV_REQUIREMENT, LeRobotV3, downsample_indices, inside_dataset, reading, video_info)
 
@@ -245,7 +246,8 @@ def _video_key(task) -> str:
 
 def record_demos(cfg: DemoConfig, cls: type, out: Path, progress=print) -> dict:
     """Record `cfg.n` successful expert episodes of task class `cls` (registered as `cfg.task`) into `out`,
-    the video encoded as `cfg.codec`."""
+    the video encoded as `cfg.codec`. Its progress shows as a Meter (harness/core/progress.py); `progress`
+    is kept for callers that pass a log, and is not called per episode any more."""
     import pandas as pd
 
     from tasks.base import TaskOptions
@@ -285,6 +287,7 @@ def record_demos(cfg: DemoConfig, cls: type, out: Path, progress=print) -> dict:
     t0 = time.perf_counter()
     attempts = cfg.max_attempts or 2 * cfg.n
     seed = cfg.seed_start
+    meter = Meter(cfg.n, f"demos {cfg.task}", unit="demos")
     try:
         while len(episodes) < cfg.n and seed < cfg.seed_start + attempts:
             run = expert_rollout(task, seed)
@@ -328,9 +331,9 @@ def record_demos(cfg: DemoConfig, cls: type, out: Path, progress=print) -> dict:
                              f"videos/{key}/to_timestamp": t_from + len(ep_act) / fps,
                              "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
             seed += 1
-            progress(f"[demos {cfg.task}] {len(episodes)}/{cfg.n} recorded, {len(failures)} failed, "
-                     f"{time.perf_counter() - t0:.0f} s")
+            meter.advance(note=f"{len(failures)} failed")
     finally:
+        meter.close()
         video.close()
         task.close()
     if not episodes:

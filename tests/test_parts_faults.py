@@ -82,7 +82,7 @@ def test_a_worker_killed_mid_build_leaves_no_part_and_the_next_build_takes_over_
             proc.kill()
             proc.wait()
         proc.stdout.close()
-    assert "finished" not in seen and "recorded" not in seen, seen
+    assert "finished" not in seen and " demos, " not in seen, seen  # ensure_demos' line once all are recorded
 
     # What the dead worker left: a half-built folder under its temporary name, and its lock file;
     # no part under the key's name, so nothing for a later run to find and load.
@@ -96,7 +96,8 @@ def test_a_worker_killed_mid_build_leaves_no_part_and_the_next_build_takes_over_
     with parts_busy_raise():
         got = ensure_demos(cache, TASK, _task_version(), SEEDS, SIZE, log.append)
     assert got == final and final.is_dir()
-    assert any(f"{SEEDS[1]}/{SEEDS[1]} recorded" in m for m in log), f"the part was not rebuilt: {log}"
+    # ensure_demos logs its "[demos T] N demos, ..." line only from the build it runs: the part was rebuilt
+    assert any(f"{SEEDS[1]} demos, " in m for m in log), f"the part was not rebuilt: {log}"
     info = json.loads((final / "meta" / "info.json").read_text())
     assert info["total_episodes"] == SEEDS[1]
     assert (final / CHECKSUMS).is_file() and changed_files(final) == []  # sealed as built

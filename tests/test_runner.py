@@ -62,13 +62,35 @@ def test_same_command_again_does_no_work(smoke_run):
     assert (out / "episodes.jsonl").read_bytes() == before
 
 
-def test_same_seeds_give_identical_records_apart_from_timings(smoke_run, tmp_path):
+@pytest.fixture(scope="module")
+def process_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke-process") / "run"
+    summary = run(RunOptions(suite="smoke", profile="ci", out=out, executor="process", workers=2, quiet=True))
+    assert summary.ran == 20 and not summary.errors
+    return out
+
+
+def test_same_seeds_give_identical_records_apart_from_timings(smoke_run, process_run):
     out, _ = smoke_run
-    other = tmp_path / "process-run"
-    summary = run(RunOptions(suite="smoke", profile="ci", out=other, executor="process", workers=2, quiet=True))
-    assert summary.ran == 20
-    a, b = strip(read_jsonl(out / "episodes.jsonl")), strip(read_jsonl(other / "episodes.jsonl"))
+    a, b = strip(read_jsonl(out / "episodes.jsonl")), strip(read_jsonl(process_run / "episodes.jsonl"))
     assert a == b
+
+
+def test_ray_gives_the_records_of_local_and_process_and_resumes_alike(smoke_run, process_run, tmp_path):
+    """Issue 35: the smoke ci suite through a local Ray instance (num_cpus=2), record for record."""
+    pytest.importorskip("ray", reason="the [ray] extra is not installed (pip install 'pointaction-bench[ray]')")
+    out = tmp_path / "ray-run"
+    summary = run(RunOptions(suite="smoke", profile="ci", out=out, executor="ray", workers=2, quiet=True))
+    assert summary.ran == 20 and not summary.errors
+    rows = read_jsonl(out / "episodes.jsonl")
+    assert strip(rows) == strip(read_jsonl(smoke_run[0] / "episodes.jsonl")) == strip(
+        read_jsonl(process_run / "episodes.jsonl"))
+    assert all(str(r["worker"]).startswith("ray:") for r in rows)
+    assert json.loads((out / "manifest.json").read_text())["executor"] == "ray"
+    before = (out / "episodes.jsonl").read_bytes()
+    again = run(RunOptions(suite="smoke", profile="ci", out=out, executor="ray", workers=2, quiet=True))
+    assert again.ran == 0 and again.skipped == 20
+    assert (out / "episodes.jsonl").read_bytes() == before
 
 
 def test_unit_ids_hash_what_determines_the_result():

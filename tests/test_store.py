@@ -151,3 +151,20 @@ def test_sigkill_mid_run_then_resume_has_every_unit_exactly_once(tmp_path):
     assert len(ids) == len(set(ids)) == 8 and set(ids) == expected
     invocations = read_jsonl(out / "invocations.jsonl")
     assert len(invocations) == 3
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("variant", [], "'variant' should be a string or a number"),
+    ("profile", {"a": 1}, "'profile' should be a string or a number"),
+    ("suite_version", True, "'suite_version' should be a string or a number"),
+    ("run_id", "x", "has a 'run_id' field"),
+])
+def test_a_record_whose_grouping_fields_cannot_be_grouped_is_refused_by_name(tmp_path, field, value, message):
+    """Found by tests/test_fuzz_inputs.py: a list in `variant` reached pandas' groupby (TypeError), and a
+    record's own `run_id` clashed with the column load_runs adds (ValueError)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / EPISODES).write_text(json.dumps(rec("a")) + "\n" + json.dumps(rec("b", **{field: value})) + "\n")
+    with pytest.raises(StoreError, match=message) as err:
+        load_runs([run])
+    assert "line 2" in str(err.value) and str(run / EPISODES) in str(err.value)

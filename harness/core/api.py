@@ -241,6 +241,25 @@ class TrainRequest:
     pretrain: VideoCorpus | None = None
 
 
+@dataclass(frozen=True)
+class Resources:
+    """What one unit of a method holds while it runs, for executors that schedule by resources (Ray) and
+    for `harness plan`'s cost. `gpus` count only when the run's device is a GPU (POINTACTION_DEVICE);
+    on the CPU profiles every unit takes its `cpus` alone. Fractions share a device between units."""
+
+    cpus: float = 1.0  # an evaluation unit (one episode, or one 4D rollout)
+    gpus: float = 0.0
+    train_cpus: float = 1.0  # a training unit (one fit)
+    train_gpus: float = 0.0
+
+    def problems(self) -> list[str]:
+        out = [f"{k}={v!r} must be a number >= 0" for k, v in dataclasses.asdict(self).items()
+               if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0]
+        if not out and (self.cpus <= 0 or self.train_cpus <= 0):
+            out.append("cpus and train_cpus must be above 0 (a unit runs in a process)")
+        return out
+
+
 class Method:
     """Base of every method. A subclass sets `name`, `Config` (a dataclass whose fields all have
     defaults) and `capabilities`, and implements what they need: `policy` for POLICY, `world_model`
@@ -255,6 +274,7 @@ class Method:
       its units' ids, so checkpoints of older code are never reused.
     - `stand_in_for`: "X" when this method imitates a system X whose weights are not available here.
     - `paper_key`: the paper's method this one is compared with (`harness compare`), or None.
+    - `resources`: a `Resources`, what one unit holds (default one CPU, no GPU).
     """
 
     name: ClassVar[str] = ""
@@ -266,6 +286,7 @@ class Method:
     version: ClassVar[int] = 1
     stand_in_for: ClassVar[str | None] = None
     paper_key: ClassVar[str | None] = None
+    resources: ClassVar[Resources] = Resources()
 
     def __init_subclass__(cls, abstract: bool = False, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -296,6 +317,15 @@ class Method:
     def uses_privileged(self) -> bool:
         """Whether this configured method's policies get `Episode.privileged` (default: `privileged`)."""
         return self.privileged
+
+    def cost_hints(self, image_size: tuple[int, int]) -> dict[str, float]:
+        """Work, for `harness plan` (harness/cost.py): {"train": FLOPs of one training unit, "train_steps": its
+        optimiser steps, "eval": FLOPs of the network calls of one evaluation unit, "eval_calls": how many,
+        "params": parameters saved}, estimated from the sizes the config states (about 6 x parameters x
+        tokens a training sample, 2 x for inference). A timing measured at one config is split into a cost
+        per call and its FLOPs, and rebuilt at another's; on a GPU the FLOPs are the time. {} (the
+        default): timings are used as measured, and never moved to a GPU."""
+        return {}
 
     # -- the capabilities --------------------------------------------------------------------
     def fit(self, request: TrainRequest) -> dict | None:
@@ -328,6 +358,11 @@ def _method_class_problems(cls: type) -> list[str]:
                 and f.default_factory is dataclasses.MISSING]
         if bare:
             out.append(f"give every field of {cfg.__name__} a default (suites overlay only what they set): {bare}")
+    res = getattr(cls, "resources", None)
+    if not isinstance(res, Resources):
+        out.append(f"`resources` must be a harness.core.api.Resources, got {res!r}")
+    else:
+        out.extend(f"resources: {why}" for why in res.problems())
     caps = cls.capabilities
     if not isinstance(caps, frozenset) or not caps or not caps <= CAPABILITIES:
         out.append(f"set `capabilities` to a non-empty frozenset of {sorted(CAPABILITIES)}; got {caps!r}")

@@ -16,6 +16,7 @@ from typing import Protocol
 import torch
 from torch import nn
 
+from harness.core.progress import Meter
 from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 from methods.common.low_precision import warn_if_slow
 
@@ -168,6 +169,7 @@ class LightCodec(nn.Module):
         losses = []
         low = self.cfg.train_dtype == "bfloat16"
         warn_if_slow(self.cfg.train_dtype, "LightCodec")
+        meter = Meter(steps, "train codec", unit="steps")
         for _ in range(steps):
             idx = torch.randint(0, len(videos), (min(batch, len(videos)),), generator=gen).to(videos.device)
             x = videos[idx]
@@ -179,6 +181,8 @@ class LightCodec(nn.Module):
             loss.backward()
             opt.step()
             losses.append(loss.item())
+            meter.advance(note=f"loss {losses[-1]:.3f}")
+        meter.close()
         return losses
 
     def save(self, directory: Path) -> None:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from harness.core.progress import Meter
 from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 from methods.common.dit import AdaLNBlock, FinalLayer, timestep_embedding
 from methods.common.low_precision import bf16_matmuls
@@ -220,8 +221,11 @@ def sample_actions(model: PointActionDecoder, ddim, inputs, state: torch.Tensor,
     s = model.norm_state(state.to(device))
     any_input = next(iter(p.values()))
     x = torch.randn((any_input.shape[0], any_input.shape[1], cfg.action_dim), generator=gen).to(device)
+    # The inputs' features do not depend on the step: encoded once, not once a step (the point encoder was
+    # 73 % of a paper-size plan's FLOPs; benchmarks/bench_decoder.py). The same actions to the bit.
+    feats = model.encode(p)
     for t in ddim.timesteps:
-        eps = model(x, t.expand(x.shape[0]).to(device), p, s)
+        eps = model.denoise(x, t.expand(x.shape[0]).to(device), feats, s)
         x = ddim.step(eps, t, x).prev_sample
     return (x * model.action_std + model.action_mean).cpu()
 
@@ -316,7 +320,8 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
     n, length = tensors["actions"].shape[:2]
     losses = []
     model.train()
-    with bf16_matmuls(model, enabled=cfg.train_dtype == "bfloat16"):
+    meter = Meter(steps, "train decoder", unit="steps")
+    with bf16_matmuls(model, enabled=cfg.train_dtype == "bfloat16"), meter:
         for step in range(steps):
             idx = torch.randint(0, n, (min(batch, n),), generator=gen).to(device)
             draw = {k: v[idx] for k, v in tensors.items()}
@@ -334,6 +339,7 @@ def train_decoder(model: PointActionDecoder, data: dict, steps: int, batch: int 
                     for e, p in zip(ema, model.parameters()):
                         e.lerp_(p, 1.0 - decay)
             losses.append(loss.item())
+            meter.advance(note=f"loss {losses[-1]:.3f}")
     if ema is not None:
         with torch.no_grad():
             for e, p in zip(ema, model.parameters()):

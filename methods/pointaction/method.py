@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from harness.core.api import (EE_CONTROL, PAPER_FRAMES, POLICY, STEPS_PER_CHUNK_STEP, WORLD_MODEL, ActionChunk, Episode,
-                               Method, Observation, Policy, Rollout4D, TaskInfo, TaskSpec, TrainRequest, WorldModel)
+                               Method, Observation, Policy, Resources, Rollout4D, TaskInfo, TaskSpec, TrainRequest, WorldModel)
 from harness.core.identity import OMIT_AT_DEFAULT, config_dict
 from methods.common.device import device_name, resolve_device
 from methods.pointaction import action_space
@@ -133,6 +133,8 @@ class PointActionMethod(Method):
     # What each version changed: CHANGELOG.md ("PointAction method versions").
     version = 14
     paper_key = "pointaction"
+    # On a GPU run (POINTACTION_DEVICE=cuda) a fit holds a whole GPU; an episode's policy shares one four ways.
+    resources = Resources(gpus=0.25, train_gpus=1.0)
     # A subclass that is a world model only (the 4D baselines, methods/gen4d/): no decoder, no segmenter.
     world_only: ClassVar[bool] = False
 
@@ -154,6 +156,31 @@ class PointActionMethod(Method):
         # was (budgets.LOGGED_BEFORE_IDS_HAD_BUDGETS): their ids stay what they were.
         fingerprint = self.budget.fingerprint()
         return {} if LOGGED_BEFORE_IDS_HAD_BUDGETS.get(self.config.model) == fingerprint else {"budget": fingerprint}
+
+    def cost_hints(self, image_size: tuple[int, int]) -> dict[str, float]:
+        """FLOPs from the budget's sizes (6 x parameters x tokens a training sample, 2 x a forward pass: the DiT
+        over its 4D latents, the codec's convolutions, the decoder over its frames): an estimate for
+        `harness plan` (harness/cost.py), not a measurement."""
+        from methods.common.video_model import PRESETS
+
+        b, w = self.budget, self.budget.world
+        dit = PRESETS[w.dit or w.model]
+        width = dit["heads"] * dit["head_dim"]
+        dit_params = dit["layers"] * (8.0 * width * width + 2.0 * width * dit["ffn_dim"])
+        latent_frames = (PAPER_FRAMES - 1) // 4 + 1
+        tokens = 2 * latent_frames * (image_size[0] // w.spatial_factor) * (image_size[1] // w.spatial_factor)
+        d = b.decoder
+        dec_params = d.depth * 12.0 * d.hidden * d.hidden
+        world_train = 6.0 * dit_params * tokens * w.batch * (w.rgb_steps + w.joint_steps)
+        dec_train = 6.0 * dec_params * PAPER_FRAMES * b.decoder_steps * b.decoder_batch
+        # The codec: about eight 3x3 convolutions at codec_channels over every pixel of a clip.
+        codec_train = 6.0 * 72.0 * w.codec_channels ** 2 * image_size[0] * image_size[1] * PAPER_FRAMES * w.batch * w.codec_steps
+        cfg_passes = 2 if w.cfg_scale != 1.0 else 1
+        world_eval = 2.0 * dit_params * tokens * w.sample_steps * cfg_passes
+        steps = (w.codec_steps + w.rgb_steps + w.joint_steps + b.decoder_steps + b.segmenter_steps + b.depth_steps)
+        return {"params": dit_params + dec_params, "train": world_train + codec_train + dec_train,
+                "train_steps": float(steps), "eval": world_eval + 2.0 * dec_params * PAPER_FRAMES * d.infer_steps,
+                "eval_calls": float(w.sample_steps * cfg_passes + d.infer_steps)}
 
     @classmethod
     def unsupported_reason(cls, task: TaskInfo) -> str | None:

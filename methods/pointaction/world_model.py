@@ -24,6 +24,7 @@ import torch
 
 from harness.core.geometry import XYZNorm, fit_4dnex
 from harness.core.identity import OMIT_AT_DEFAULT
+from harness.core.progress import Meter
 from methods.common.checkpoint import load_weights, save_checkpoint
 from methods.common.codec import CODEC_LOSSES, LightCodec, LightCodecConfig, WanVAECodec
 from methods.common.low_precision import bf16_matmuls
@@ -523,6 +524,7 @@ def _train(params, lr: float, steps: int, batches, schedule: str, loss_fn) -> li
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0, fused=True)  # one kernel for all parameters
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps)) if schedule == "cosine" else None
     losses = []
+    meter = Meter(steps, "train world model", unit="steps")
     for _, (idx, txt) in zip(range(steps), batches):
         loss = loss_fn(idx, txt)
         opt.zero_grad()
@@ -532,6 +534,8 @@ def _train(params, lr: float, steps: int, batches, schedule: str, loss_fn) -> li
         if sched is not None:
             sched.step()
         losses.append(loss.item())
+        meter.advance(note=f"loss {losses[-1]:.3f}")
+    meter.close()
     return losses
 
 

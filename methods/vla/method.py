@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from harness.core.api import (EE_CONTROL, POLICY, STEPS_PER_CHUNK_STEP, ActionChunk, Episode, Method, Observation,
-                               Policy, TaskInfo, TaskSpec, TrainRequest)
+                               Policy, Resources, TaskInfo, TaskSpec, TrainRequest)
 from harness.core.identity import config_dict
 from methods.common.checkpoint import load_weights, read_config, save_checkpoint
 from methods.common.device import device_name, resolve_device
@@ -81,6 +81,8 @@ class VLAMethod(Method, abstract=True):
     needs_images = True
     needs_training = True
     version = 1
+    # On a GPU run (POINTACTION_DEVICE=cuda) a fit holds a whole GPU; an episode's policy shares one four ways.
+    resources = Resources(gpus=0.25, train_gpus=1.0)
     net_class: ClassVar[type]
     net_config_class: ClassVar[type]
     label: ClassVar[str]  # how it is named in tables and logs: always "(stand-in)"
@@ -101,6 +103,20 @@ class VLAMethod(Method, abstract=True):
 
     def identity(self) -> dict:
         return {"budget": self.config.BUDGETS[self.config.model].fingerprint()}
+
+    def cost_hints(self, image_size: tuple[int, int]) -> dict[str, float]:
+        """FLOPs: 6 x parameters x tokens a training sample; 2 x parameters x tokens a sampling step, per executed
+        row of a plan in evaluation (the video parts of VPP-like and Cosmos-like are not counted: an estimate)."""
+        b = self.budget()
+        with torch.device("meta"):  # no memory, no init: a paper-size net counts in a fraction of a second
+            params = float(sum(p.numel() for p in self.net_class(b.net).parameters()))
+        px, patch = getattr(b.net, "image_px", 0), getattr(b.net, "patch", 0)
+        tokens = (px // patch) ** 2 + b.net.horizon if px and patch else b.net.horizon
+        steps = self.config.flow_steps or 10
+        rows = 60  # action rows an episode, about (horizons of 100-150 control steps, 2 a row)
+        calls = steps * rows / max(1, b.execute)
+        return {"params": params, "train": 6.0 * params * tokens * b.train.steps * b.train.batch,
+                "train_steps": float(b.train.steps), "eval": 2.0 * params * tokens * calls, "eval_calls": calls}
 
     @classmethod
     def unsupported_reason(cls, task: TaskInfo) -> str | None:

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from harness.core.progress import Meter
 from methods.vla.budgets import TrainBudget
 from methods.vla.data import Windows, draw
 
@@ -62,6 +63,7 @@ def train_net(net: nn.Module, windows: Windows, budget: TrainBudget, seed: int,
     ema = copy.deepcopy(net).requires_grad_(False) if budget.ema > 0 else None
     gen = torch.Generator().manual_seed(seed)
     losses, t0 = [], time.perf_counter()
+    meter = Meter(budget.steps, f"train {type(net).__name__}", unit="steps")
     for step in range(budget.steps):
         raw = draw(windows, net.cfg.horizon, budget.batch, gen, budget.shift_px, getattr(net, "needs_future", False))
         batch = prepare(net, raw, texts, masks, device)
@@ -76,6 +78,8 @@ def train_net(net: nn.Module, windows: Windows, budget: TrainBudget, seed: int,
                 for e, p in zip(ema.parameters(), net.parameters()):
                     e.lerp_(p, 1.0 - budget.ema)
         losses.append(loss.item())
+        meter.advance(note=f"loss {losses[-1]:.3f}")
+    meter.close()
     if ema is not None:
         net.load_state_dict(ema.state_dict())
     if log is not None and losses:
